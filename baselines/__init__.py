@@ -1,0 +1,1 @@
+"""Baselines: the lexicographic least-squares solver and the paper's MPC strategies."""
