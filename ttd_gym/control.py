@@ -54,3 +54,50 @@ class WalkingController(Protocol):
         self, state: RobotState, zones: DangerZones, reference_velocity: np.ndarray
     ) -> ControlStep:
         """Plan from ``state`` and return what to apply over the next interval."""
+
+
+# --- Controller registry -------------------------------------------------------------------------
+# Controllers are registered by name with a lazy "module:callable" entry point (as Gymnasium does
+# for environments), so that ``ttd_gym`` never imports the packages that implement them. The two
+# paper strategies are registered here as data; ``baselines`` provides them.
+
+_REGISTRY: dict[str, str] = {
+    "mpc_ps": "baselines.strategies:mpc_ps",
+    "mpc_ttd": "baselines.strategies:mpc_ttd",
+}
+
+
+def register_controller(name: str, entry_point: str) -> None:
+    """Register a controller factory under ``name`` (``entry_point`` = ``"module:callable"``)."""
+    from ttd_gym.errors import ConfigError
+
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"controller name must be a non-empty string, got {name!r}")
+    if not isinstance(entry_point, str) or entry_point.count(":") != 1:
+        raise ConfigError(f"entry_point must look like 'module:callable', got {entry_point!r}")
+    _REGISTRY[name] = entry_point
+
+
+def controller_names() -> list[str]:
+    """Names of the registered controllers."""
+    return sorted(_REGISTRY)
+
+
+def make_controller(name: str, **kwargs: object) -> WalkingController:
+    """Create the registered controller ``name`` (keyword arguments go to its factory)."""
+    import importlib
+
+    from ttd_gym.validation import check_choice
+
+    check_choice("controller", name, _REGISTRY)
+    module_name, attr = _REGISTRY[name].split(":")
+    factory = getattr(importlib.import_module(module_name), attr)
+    controller = factory(**kwargs)
+    if not isinstance(controller, WalkingController):
+        from ttd_gym.errors import ConfigError
+
+        raise ConfigError(f"the factory of controller {name!r} returned {controller!r}, not a WalkingController")
+    return controller
+
+
+__all__ += ["register_controller", "controller_names", "make_controller"]
