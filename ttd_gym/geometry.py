@@ -1,0 +1,399 @@
+"""Continuous-time geometry between the robot disc and moving balls: Time to Danger and contacts.
+
+The robot is the disc of radius ``robot_radius`` centred on the CoM ``c(t)`` of a
+:class:`~ttd_gym.robot.lipm.LIPMTrajectory`. A *moving ball* ``j`` has centre
+``centre_j + velocity_j (t - t_ref)`` and radius ``radius_j + growth_j (t - t_ref)``: a danger zone
+(paper eq. 10, ``growth = |z~dot|``) or a true person (``growth = 0``). They intersect when
+``f_j(t) = ||c(t) - centre_j(t)|| - robot_radius - radius_j(t) < 0``.
+
+Certified first-entry search (used by :func:`time_to_danger`, :func:`first_danger` and
+:func:`first_contact`). Every ``f_j`` is Lipschitz on a piece ``[a, b]`` of one LIPM interval with
+constant ``L_j = S + |velocity_j| + growth_j``, where ``S`` bounds the CoM speed on the piece
+(closed form: ``|c_dot(a)| + |c_dot(a) - p_dot| (cosh(w dt) - 1) + |c_ddot(a)| sinh(w dt) / w``, the
+smaller of this bound taken forwards from ``a`` and backwards from ``b``). Hence
+``min f_j >= (f_j(a) + f_j(b) - L_j (b - a)) / 2`` on the piece: a piece where this is ``>= 0`` for
+every ball is certified free. Other pieces are split (8 ways, only the uncertain balls kept) and
+scanned in time order until they are shorter than ``tol`` (default 1e-6 s). The answer is the end
+``t_hit`` of the first such piece whose end is strictly inside a ball. Guarantees:
+
+* ``f_j(t_hit) < 0`` for the reported ball: a reported entry is real, so ``t_hit`` is never earlier
+  than the true first entry time ``t_e``;
+* before ``t_hit - tol`` no ball is penetrated deeper than ``L tol / 2`` (micrometres), so for any
+  entry deeper than that ``t_hit <= t_e + tol`` (plus the time to reach that depth);
+* a contact anywhere inside an interval (between sampling instants) is found: nothing is sampled
+  at a fixed step.
+
+:func:`clearance` is a sampled (not certified) minimum surface distance, for the metric only.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ttd_gym.crowd import Crowd
+from ttd_gym.errors import ConfigError
+from ttd_gym.robot.lipm import LIPMTrajectory
+from ttd_gym.validation import check_finite, check_nonnegative, check_positive
+from ttd_gym.zones import DangerZones
+
+__all__ = [
+    "Contact",
+    "time_to_danger",
+    "first_danger",
+    "first_contact",
+    "first_entry",
+    "clearance",
+    "DEFAULT_TOL",
+]
+
+DEFAULT_TOL = 1e-6  # [s] length below which an uncertain piece is no longer split
+_SPLIT = 8  # pieces per subdivision
+_BOUNDARY_SLACK = 1e-12  # [s] rounding allowed on the ends of a search window
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The first contact between the robot disc and a true person.
+
+    ``distance`` is the centre-to-centre distance at ``time`` (just under
+    ``robot_radius + person radius``); ``normal_speed`` is the closing speed along the line of
+    centres, ``-d/dt ||c - z||``, clipped at 0 (a contact that already exists at the start of the
+    window and is receding has no impact speed).
+    """
+
+    time: float  # [s] absolute time of the first contact
+    person: int  # [-] index of the person in the crowd
+    relative_velocity: float  # [m/s] ||c_dot - z_dot||
+    robot_speed: float  # [m/s] ||c_dot||
+    normal_speed: float  # [m/s] closing speed along the line of centres, >= 0
+    distance: float  # [m] ||c - z|| at the contact
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    """Euclidean norms over the last axis (of length 2)."""
+    return np.hypot(x[..., 0], x[..., 1])
+
+
+def _propagate_many(states: np.ndarray, u: np.ndarray, tau: np.ndarray, omega: float) -> np.ndarray:
+    """States (n, 3, 2) after ``tau`` (n,) from ``states`` (n, 3, 2) with CoP velocities ``u`` (n, 2)."""
+    t = tau[:, None]
+    ch = np.cosh(omega * t)
+    sh = np.sinh(omega * t)
+    c, v, a = states[:, 0], states[:, 1], states[:, 2]
+    pos = c + v * sh / omega + a * (ch - 1.0) / omega**2 + u * (t - sh / omega)
+    vel = v * ch + a * sh / omega + u * (1.0 - ch)
+    acc = (v - u) * omega * sh + a * ch
+    return np.stack([pos, vel, acc], axis=1)
+
+
+def _speed_bounds(sa: np.ndarray, sb: np.ndarray, u: np.ndarray, dt: np.ndarray, omega: float) -> np.ndarray:
+    """Upper bounds (n,) on the CoM speed over pieces of length ``dt`` with end states ``sa``, ``sb``.
+
+    ``c_dot(a + s) - c_dot(a) = (c_dot(a) - p_dot)(cosh(w s) - 1) + c_ddot(a) sinh(w s) / w``, both
+    factors increasing in ``s``; the same holds backwards from ``b``.
+    """
+    chm1 = np.cosh(omega * dt) - 1.0
+    shw = np.sinh(omega * dt) / omega
+
+    def one_side(s: np.ndarray) -> np.ndarray:
+        v, a = s[:, 1], s[:, 2]
+        return _norm(v) + _norm(v - u) * chm1 + _norm(a) * shw
+
+    return np.minimum(one_side(sa), one_side(sb))
+
+
+class _Balls:
+    """Moving balls and the certified first-entry search against one trajectory."""
+
+    def __init__(
+        self,
+        trajectory: LIPMTrajectory,
+        centres: np.ndarray,
+        velocities: np.ndarray,
+        radii: np.ndarray,
+        growth: np.ndarray,
+        t_ref: float,
+        robot_radius: float,
+        tol: float,
+    ) -> None:
+        self.traj = trajectory
+        self.omega = float(trajectory.omega)
+        self.states = np.asarray(trajectory.states, dtype=np.float64)
+        self.u = np.asarray(trajectory.cop_velocities, dtype=np.float64)
+        self.times = np.asarray(trajectory.times, dtype=np.float64)
+        self.centres = centres
+        self.velocities = velocities
+        self.radii = radii
+        self.growth = growth
+        self.t_ref = t_ref
+        self.robot_radius = robot_radius
+        self.tol = tol
+        self.rate = _norm(velocities) + growth  # ball part of the Lipschitz constant
+
+    def gaps(self, positions: np.ndarray, t: np.ndarray, people: np.ndarray) -> np.ndarray:
+        """``f_j`` (n, A) at times ``t`` (n,) for the CoM ``positions`` (n, 2) and balls ``people``."""
+        dt = (t - self.t_ref)[:, None]
+        centres = self.centres[people][None] + self.velocities[people][None] * dt[..., None]
+        radii = self.radii[people][None] + self.growth[people][None] * dt
+        return _norm(positions[:, None, :] - centres) - self.robot_radius - radii
+
+    def search(self, t_start: float, t_end: float) -> tuple[float, int] | None:
+        """First ``(t, j)`` in ``[t_start, t_end]`` with ``f_j(t) < 0``, or None."""
+        people = np.arange(self.centres.shape[0])
+        if people.size == 0:
+            return None
+        times = self.times
+        last = len(self.states) - 1
+        k0 = min(max(bisect.bisect_right(times, t_start) - 1, 0), last)
+        k1 = min(max(bisect.bisect_left(times, t_end) - 1, k0), last)
+        ks = np.arange(k0, k1 + 1)
+        ta = np.maximum(times[ks], t_start)
+        tb = np.minimum(times[ks + 1], t_end)
+        keep = tb > ta
+        if not np.any(keep):  # a zero-length window
+            ks, ta, tb = ks[:1], np.array([t_start]), np.array([t_start])
+        elif not np.all(keep):
+            ks, ta, tb = ks[keep], ta[keep], tb[keep]
+        m = ks.size
+        both = _propagate_many(
+            np.concatenate([self.states[ks], self.states[ks]]),
+            np.concatenate([self.u[ks], self.u[ks]]),
+            np.concatenate([ta - times[ks], tb - times[ks]]),
+            self.omega,
+        )
+        f = self.gaps(both[:, 0], np.concatenate([ta, tb]), people)
+        fa, fb, sa, sb = f[:m], f[m:], both[:m], both[m:]
+        if np.any(fa[0] < 0.0):
+            return float(ta[0]), int(people[np.argmin(fa[0])])
+        return self._scan(ta, tb, sa, sb, fa, fb, ks, people)
+
+    def _scan(
+        self,
+        ta: np.ndarray,
+        tb: np.ndarray,
+        sa: np.ndarray,
+        sb: np.ndarray,
+        fa: np.ndarray,
+        fb: np.ndarray,
+        ks: np.ndarray,
+        people: np.ndarray,
+    ) -> tuple[float, int] | None:
+        """Scan pieces in time order; refine the uncertain ones (see the module docstring)."""
+        dt = tb - ta
+        speed = _speed_bounds(sa, sb, self.u[ks], dt, self.omega)
+        lipschitz = speed[:, None] + self.rate[people][None, :]
+        lower = 0.5 * (fa + fb - lipschitz * dt[:, None])
+        uncertain = lower < 0.0
+        for i in np.nonzero(np.any(uncertain, axis=1))[0]:
+            mask = uncertain[i]
+            sub = people[mask]
+            if dt[i] <= self.tol:
+                inside = fb[i][mask]
+                if np.any(inside < 0.0):
+                    return float(tb[i]), int(sub[np.argmin(inside)])
+                continue  # an unresolved graze shallower than L tol / 2
+            k = int(ks[i])
+            points = np.linspace(ta[i], tb[i], _SPLIT + 1)
+            inner_t = points[1:-1]
+            n = inner_t.size
+            inner = _propagate_many(
+                np.broadcast_to(self.states[k], (n, 3, 2)),
+                np.broadcast_to(self.u[k], (n, 2)),
+                inner_t - self.times[k],
+                self.omega,
+            )
+            f_inner = self.gaps(inner[:, 0], inner_t, sub)
+            hit = self._scan(
+                points[:-1],
+                points[1:],
+                np.concatenate([sa[i][None], inner]),
+                np.concatenate([inner, sb[i][None]]),
+                np.concatenate([fa[i][mask][None], f_inner]),
+                np.concatenate([f_inner, fb[i][mask][None]]),
+                np.full(_SPLIT, k),
+                sub,
+            )
+            if hit is not None:
+                return hit
+        return None
+
+
+def _check_trajectory(name: str, trajectory: object) -> LIPMTrajectory:
+    if not isinstance(trajectory, LIPMTrajectory):
+        raise ConfigError(f"{name}: trajectory must be a LIPMTrajectory, got {type(trajectory).__name__}")
+    return trajectory
+
+
+def _window(name: str, trajectory: LIPMTrajectory, t_start: float | None, t_end: float | None) -> tuple[float, float]:
+    a = trajectory.start if t_start is None else check_finite(f"{name} t_start", t_start)
+    b = trajectory.end if t_end is None else check_finite(f"{name} t_end", t_end)
+    if a < trajectory.start - _BOUNDARY_SLACK or b > trajectory.end + _BOUNDARY_SLACK or b < a:
+        raise ConfigError(
+            f"{name}: the window [t_start, t_end] = [{a}, {b}] must be ordered and lie inside the "
+            f"trajectory [{trajectory.start}, {trajectory.end}]"
+        )
+    return max(a, trajectory.start), min(b, trajectory.end)
+
+
+def first_entry(
+    trajectory: LIPMTrajectory,
+    centres: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    growth: np.ndarray,
+    t_ref: float,
+    robot_radius: float,
+    t_start: float | None = None,
+    t_end: float | None = None,
+    tol: float = DEFAULT_TOL,
+) -> tuple[float, int] | None:
+    """First absolute time in ``[t_start, t_end]`` at which the robot disc enters a moving ball.
+
+    Balls: centre ``centres[j] + velocities[j] (t - t_ref)``, radius ``radii[j] + growth[j] (t - t_ref)``
+    (arrays (P, 2), (P, 2), (P,), (P,)). Returns ``(time, j)`` or None; certified as described in the
+    module docstring. The window defaults to the whole trajectory.
+    """
+    trajectory = _check_trajectory("first_entry", trajectory)
+    robot_radius = check_nonnegative("first_entry robot_radius", robot_radius)
+    tol = check_positive("first_entry tol", tol)
+    a, b = _window("first_entry", trajectory, t_start, t_end)
+    balls = _Balls(
+        trajectory,
+        np.asarray(centres, dtype=np.float64).reshape(-1, 2),
+        np.asarray(velocities, dtype=np.float64).reshape(-1, 2),
+        np.asarray(radii, dtype=np.float64).reshape(-1),
+        np.asarray(growth, dtype=np.float64).reshape(-1),
+        float(t_ref),
+        robot_radius,
+        tol,
+    )
+    return balls.search(a, b)
+
+
+def first_danger(
+    trajectory: LIPMTrajectory, zones: DangerZones, robot_radius: float, tol: float = DEFAULT_TOL
+) -> tuple[float, int | None]:
+    """Time to Danger and the zone entered: ``(ttd, person id)``, or ``(inf, None)`` if never.
+
+    ``ttd`` is in seconds after ``zones.time`` (0 when the robot disc already intersects a zone at
+    ``zones.time``); the search runs from ``zones.time`` to the end of the trajectory, which must
+    cover ``zones.time`` (a plan made at ``t_i`` evaluated against zones perceived at ``t_j >= t_i``
+    is allowed). The person id is ``zones.ids`` of the zone entered.
+    """
+    trajectory = _check_trajectory("time_to_danger", trajectory)
+    if not isinstance(zones, DangerZones):
+        raise ConfigError(f"time_to_danger: zones must be DangerZones, got {type(zones).__name__}")
+    if zones.time < trajectory.start - _BOUNDARY_SLACK or zones.time > trajectory.end + _BOUNDARY_SLACK:
+        raise ConfigError(
+            f"time_to_danger: zones.time = {zones.time} must lie inside the trajectory "
+            f"[{trajectory.start}, {trajectory.end}]"
+        )
+    if len(zones) == 0:
+        return math.inf, None
+    hit = first_entry(
+        trajectory,
+        zones.centres,
+        zones.velocities,
+        zones.radii,
+        zones.growth,
+        zones.time,
+        robot_radius,
+        t_start=min(max(zones.time, trajectory.start), trajectory.end),
+        tol=tol,
+    )
+    if hit is None:
+        return math.inf, None
+    return max(hit[0] - zones.time, 0.0), int(zones.ids[hit[1]])
+
+
+def time_to_danger(
+    trajectory: LIPMTrajectory, zones: DangerZones, robot_radius: float, tol: float = DEFAULT_TOL
+) -> float:
+    """Time to Danger (Definition 1) [s after ``zones.time``]: 0 if inside at once, inf if never.
+
+    See :func:`first_danger` for the conventions and the module docstring for the guarantees.
+    """
+    return first_danger(trajectory, zones, robot_radius, tol)[0]
+
+
+def first_contact(
+    trajectory: LIPMTrajectory,
+    crowd: Crowd,
+    robot_radius: float,
+    t_start: float | None = None,
+    t_end: float | None = None,
+    tol: float = DEFAULT_TOL,
+) -> Contact | None:
+    """The first contact ``||c(t) - z(t)|| < robot_radius + R_person`` with a true person, or None.
+
+    Searched in continuous time over ``[t_start, t_end]`` (default: the whole trajectory) with the
+    certified search of the module docstring.
+    """
+    if not isinstance(crowd, Crowd):
+        raise ConfigError(f"first_contact: crowd must be a Crowd, got {type(crowd).__name__}")
+    z = len(crowd)
+    hit = first_entry(
+        trajectory,
+        crowd.positions,
+        crowd.velocities,
+        np.full(z, crowd.radius),
+        np.zeros(z),
+        0.0,
+        robot_radius,
+        t_start,
+        t_end,
+        tol,
+    )
+    if hit is None:
+        return None
+    time, person = hit
+    state = trajectory.state(np.array(time))
+    c, c_dot = state[0], state[1]
+    z_pos = crowd.positions[person] + crowd.velocities[person] * time
+    rel_v = c_dot - crowd.velocities[person]
+    d = c - z_pos
+    distance = float(np.linalg.norm(d))
+    closing = -float(d @ rel_v) / distance if distance > 0.0 else float(np.linalg.norm(rel_v))
+    return Contact(
+        time=float(time),
+        person=int(person),
+        relative_velocity=float(np.linalg.norm(rel_v)),
+        robot_speed=float(np.linalg.norm(c_dot)),
+        normal_speed=max(closing, 0.0),
+        distance=distance,
+    )
+
+
+def clearance(
+    trajectory: LIPMTrajectory,
+    crowd: Crowd,
+    robot_radius: float,
+    t_start: float,
+    t_end: float,
+    dt: float = 0.01,
+) -> float:
+    """Smallest surface-to-surface distance [m] between the robot disc and any true person.
+
+    ``||c(t) - z(t)|| - robot_radius - R_person`` minimised over ``[t_start, t_end]`` sampled
+    uniformly at a step ``<= dt`` [s], both ends included (a sampled value, not certified: it can
+    overestimate the true minimum by at most ``(max relative speed) dt / 2``). Negative when the
+    discs overlap; ``inf`` for an empty crowd.
+    """
+    trajectory = _check_trajectory("clearance", trajectory)
+    if not isinstance(crowd, Crowd):
+        raise ConfigError(f"clearance: crowd must be a Crowd, got {type(crowd).__name__}")
+    robot_radius = check_nonnegative("clearance robot_radius", robot_radius)
+    dt = check_positive("clearance dt", dt)
+    a, b = _window("clearance", trajectory, t_start, t_end)
+    if len(crowd) == 0:
+        return math.inf
+    count = max(1, math.ceil((b - a) / dt - 1e-9))
+    t = np.linspace(a, b, count + 1)
+    c = trajectory.position(t)
+    people = crowd.positions_at(t)
+    distance = np.linalg.norm(people - c[:, None, :], axis=2)
+    return float(np.min(distance) - robot_radius - crowd.radius)

@@ -1,0 +1,113 @@
+"""Perception of a blind crowd: field of view, estimation errors and danger zones (paper §III).
+
+At a perception instant ``t_i`` the robot perceives every person whose *true* centre is within
+``fov_radius`` of its CoM (a closed disc, no occlusions). Each perceived person ``j`` gets the
+estimates of paper eq. (8), ``z_hat = z - z_err`` and ``v_hat = v - v_err``, and the danger zone of
+eq. (10): centre ``z_hat``, velocity ``v_hat``, radius ``R_person + position_error`` growing at
+``velocity_error``. The zone uses the error *bounds*, so with either error model the true person's
+disc is inside its zone at every later time (Assumption 1).
+
+Error models (``PerceptionConfig.error_model``): ``"fixed"`` (the paper's literal reading) draws
+errors of exactly the configured magnitudes in a uniformly random direction; ``"disc"`` draws them
+uniformly in the disc of that radius.
+
+Random stream: every call draws the same block of ``4 Z`` uniforms, ``rng.random((Z, 4))`` (per
+person: position-error angle, velocity-error angle, position-error radius, velocity-error radius),
+for *all* ``Z`` people, perceived or not, whatever the error model and magnitudes. The stream a
+policy consumes therefore never depends on how the robot moves, so two policies run on the same
+seed see the same errors for the same person at the same instant (a paired comparison).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ttd_gym.config import PerceptionConfig
+from ttd_gym.crowd import Crowd, check_generator
+from ttd_gym.errors import ConfigError
+from ttd_gym.validation import check_array, check_finite, check_nonnegative
+from ttd_gym.zones import DangerZones
+
+__all__ = ["perceive", "draw_errors", "zone_contains", "crowd_zone_contains", "CONTAINMENT_TOL"]
+
+CONTAINMENT_TOL = 1e-9  # [m] rounding slack of the containment helpers
+
+
+def draw_errors(
+    size: int, config: PerceptionConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity error vectors ``(z_err, v_err)``, each ``(size, 2)``, for everyone.
+
+    Consumes exactly ``rng.random((size, 4))`` whatever ``config`` says (see the module docstring).
+    """
+    uniforms = rng.random((size, 4))
+    angle_p = 2.0 * math.pi * uniforms[:, 0]
+    angle_v = 2.0 * math.pi * uniforms[:, 1]
+    if config.error_model == "disc":
+        mag_p = config.position_error * np.sqrt(uniforms[:, 2])
+        mag_v = config.velocity_error * np.sqrt(uniforms[:, 3])
+    else:
+        mag_p = np.full(size, config.position_error)
+        mag_v = np.full(size, config.velocity_error)
+    z_err = mag_p[:, None] * np.stack([np.cos(angle_p), np.sin(angle_p)], axis=1)
+    v_err = mag_v[:, None] * np.stack([np.cos(angle_v), np.sin(angle_v)], axis=1)
+    return z_err, v_err
+
+
+def perceive(
+    crowd: Crowd,
+    time: float,
+    com_position: np.ndarray | tuple[float, float],
+    config: PerceptionConfig,
+    rng: np.random.Generator,
+) -> DangerZones:
+    """The danger zones the robot perceives at ``time`` [s] with its CoM at ``com_position`` [m].
+
+    Returns one zone per person whose true centre is within ``config.fov_radius`` of the CoM
+    (``ids`` ascending), all referred to ``time``. Errors are drawn for every person of the crowd
+    (perceived or not) in a fixed order; see the module docstring.
+    """
+    if not isinstance(crowd, Crowd):
+        raise ConfigError(f"perceive: crowd must be a Crowd, got {type(crowd).__name__}")
+    if not isinstance(config, PerceptionConfig):
+        raise ConfigError(f"perceive: config must be a PerceptionConfig, got {type(config).__name__}")
+    time = check_finite("perceive time", time)
+    com = check_array("perceive com_position", com_position, (2,))
+    rng = check_generator("perceive rng", rng)
+    z_err, v_err = draw_errors(len(crowd), config, rng)
+    true_positions = crowd.positions + crowd.velocities * time
+    distance_sq = np.sum((true_positions - com) ** 2, axis=1)
+    seen = np.nonzero(distance_sq <= config.fov_radius**2)[0]
+    count = seen.size
+    return DangerZones(
+        time=time,
+        centres=true_positions[seen] - z_err[seen],
+        velocities=crowd.velocities[seen] - v_err[seen],
+        radii=np.full(count, crowd.radius + config.position_error),
+        growth=np.full(count, config.velocity_error),
+        ids=seen.astype(np.int64),
+    )
+
+
+def zone_contains(
+    zones: DangerZones, point: np.ndarray | tuple[float, float], t: float, radius: float = 0.0
+) -> np.ndarray:
+    """Boolean (P,): whether the disc of ``radius`` [m] at ``point`` is inside each zone at ``t``.
+
+    Inside means ``||point - centre(t)|| + radius <= radius_zone(t) + CONTAINMENT_TOL`` (the
+    tolerance absorbs floating-point rounding only). ``t`` must be >= ``zones.time``.
+    """
+    t = check_finite("zone_contains t", t)
+    if t < zones.time:
+        raise ConfigError(f"zone_contains t must be >= zones.time = {zones.time}, got {t}")
+    p = check_array("zone_contains point", point, (2,))
+    r = check_nonnegative("zone_contains radius", radius)
+    centres, radii = zones.at(t)
+    return np.linalg.norm(centres - p, axis=1) + r <= radii + CONTAINMENT_TOL
+
+
+def crowd_zone_contains(zones: DangerZones, point: np.ndarray | tuple[float, float], t: float) -> bool:
+    """Whether ``point`` [m] lies in the crowd's danger zone (the union, eq. 12) at time ``t``."""
+    return bool(np.any(zone_contains(zones, point, t)))
