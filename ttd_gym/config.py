@@ -122,7 +122,7 @@ PRESETS: dict[str, Discretisation] = {
         name="fine", period=0.1, horizon=16, samples_per_step=8, initial_double_support=4
     ),
     "paper": Discretisation(
-        name="paper", period=1.0, horizon=16, samples_per_step=1, initial_double_support=1
+        name="paper", period=1.0, horizon=16, samples_per_step=1, initial_double_support=2
     ),
 }
 

@@ -1,0 +1,233 @@
+"""The receding-horizon lexicographic MPC, as a :class:`ttd_gym.control.WalkingController`."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from baselines.lexls import Level, LexError, LexProblem, solve
+from baselines.mpc.hierarchy import Hierarchy
+from baselines.mpc.model import MPCModel
+from ttd_gym.config import Discretisation, RobotConfig, preset
+from ttd_gym.control import ControlStep
+from ttd_gym.errors import ConfigError
+from ttd_gym.geometry import time_to_danger
+from ttd_gym.robot.gait import Gait, Support
+from ttd_gym.robot.lipm import LIPMTrajectory
+from ttd_gym.robot.plan import Plan
+from ttd_gym.robot.plant import RobotState
+from ttd_gym.validation import check_positive
+from ttd_gym.zones import DangerZones
+
+__all__ = ["MPCController"]
+
+
+class MPCController:
+    """Plans with a lexicographic MPC at every instant and follows the first interval.
+
+    When the highest level (which holds the walking constraints in every hierarchy, and collision
+    avoidance too in MPC_PS) cannot be met with zero violation (max row violation above
+    ``tolerance``), or the solver fails, the controller keeps following the plan it already has
+    (the paper's fallback: that plan stops the robot safely) and records a fallback. Beyond the
+    end of the followed plan the robot stands, the CoP servoing the capture point onto itself.
+    """
+
+    def __init__(
+        self,
+        hierarchy: Hierarchy | Callable[[int], Hierarchy],
+        *,
+        solver: str = "daqp",
+        solver_options: dict[str, Any] | None = None,
+        velocity_weight: float = 0.5,
+        cop_weight: float = 150.0,
+        tolerance: float = 1e-6,
+    ) -> None:
+        self._hierarchy_spec = hierarchy
+        self.solver = solver
+        self.solver_options = dict(solver_options or {})
+        self.velocity_weight = check_positive("velocity_weight", velocity_weight)
+        self.cop_weight = check_positive("cop_weight", cop_weight)
+        self.tolerance = check_positive("tolerance", tolerance)
+        self.name = hierarchy.name if isinstance(hierarchy, Hierarchy) else hierarchy(1).name
+        self._model: MPCModel | None = None
+        self._plan: Plan | None = None
+        self._age = 0
+        self.configure(RobotConfig(), preset("fine"))
+
+    # ---------------------------------------------------------------- protocol
+    def configure(self, robot: RobotConfig, discretisation: Discretisation) -> None:
+        """Set the robot and sampling (rebuilds the prediction model)."""
+        self._model = MPCModel(
+            robot, discretisation, velocity_weight=self.velocity_weight, cop_weight=self.cop_weight
+        )
+        spec = self._hierarchy_spec
+        self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)
+        self._levels = self.hierarchy.expand(discretisation.horizon)
+        self.level_names = self.hierarchy.level_names(discretisation.horizon)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the followed plan."""
+        self._plan = None
+        self._age = 0
+
+    @property
+    def model(self) -> MPCModel:
+        """The prediction model."""
+        assert self._model is not None  # set in __init__
+        return self._model
+
+    @property
+    def plan(self) -> Plan | None:
+        """The plan being followed (None before the first step)."""
+        return self._plan
+
+    def predicted_com(self, state: RobotState, reference_velocity: np.ndarray) -> np.ndarray:
+        """CoM positions (N+1, 2) predicted for instants 0..N: the followed plan, shifted."""
+        N = self.model.horizon
+        if self._plan is None:
+            t = self.model.period * np.arange(N + 1)
+            return state.com[0][None, :] + t[:, None] * np.asarray(reference_velocity)[None, :]
+        idx = np.minimum(self._age + np.arange(N + 1), self._plan.horizon)
+        return self._plan.com[idx, 0, :]
+
+    def build(
+        self, state: RobotState, zones: DangerZones, reference_velocity: np.ndarray
+    ) -> tuple[LexProblem, list[int], Support, Any]:
+        """The lexicographic problem at this instant, the hierarchy level of each problem level."""
+        blocks, support, layout = self.model.blocks(
+            state, zones, reference_velocity, self.predicted_com(state, reference_velocity)
+        )
+        levels: list[Level] = []
+        index: list[int] = []
+        for i, names in enumerate(self._levels):
+            present = [blocks[name] for name in names if name in blocks and blocks[name].rows > 0]
+            if not present:
+                continue
+            weights = None
+            if any(b.weights is not None for b in present):
+                weights = np.concatenate(
+                    [b.weights if b.weights is not None else np.ones(b.rows) for b in present]
+                )
+            levels.append(
+                Level(
+                    A=np.vstack([b.A for b in present]),
+                    lower=np.concatenate([b.lower for b in present]),
+                    upper=np.concatenate([b.upper for b in present]),
+                    weights=weights,
+                    name=self.level_names[i],
+                )
+            )
+            index.append(i)
+        return LexProblem(tuple(levels)), index, support, layout
+
+    def step(
+        self, state: RobotState, zones: DangerZones, reference_velocity: np.ndarray
+    ) -> ControlStep:
+        """Plan from ``state``; return what to apply over the next interval."""
+        vref = np.asarray(reference_velocity, dtype=np.float64)
+        if vref.shape != (2,) or not np.all(np.isfinite(vref)):
+            raise ConfigError(f"reference_velocity must be a finite (2,) array, got {reference_velocity!r}")
+        started = time.perf_counter()
+        problem, index, support, layout = self.build(state, zones, vref)
+        violations = np.zeros(len(self._levels))
+        status = "optimal"
+        accepted = False
+        solution = None
+        try:
+            solution = solve(problem, backend=self.solver, **self.solver_options)
+            status = solution.status
+        except LexError as error:
+            status = f"failed: {error}"
+            violations[:] = np.nan
+        if solution is not None:
+            violations[index] = solution.violation_norms
+            first = solution.violations[0] if index and index[0] == 0 else np.zeros(0)
+            worst = float(np.max(np.abs(first))) if first.size else 0.0
+            accepted = status == "optimal" and worst <= self.tolerance
+        if accepted:
+            assert solution is not None
+            self._plan = self.model.decode(solution.x, state, support, layout)
+            self._age = 0
+            fallback = False
+        else:
+            fallback = True
+            if self._plan is None:
+                self._plan = self._standing_plan(state)
+                self._age = 0
+        plan = self._plan
+        cop_velocity, landing, advance = plan.interval(self._age)
+        if not advance:
+            cop_velocity = self._hold(state)
+        ttd = self._ttd(state, zones)
+        self._age += 1
+        return ControlStep(
+            cop_velocity=cop_velocity,
+            landing=landing,
+            advance=advance,
+            plan=plan,
+            fallback=fallback,
+            ttd=ttd,
+            violations=violations,
+            status=status,
+            solve_time=time.perf_counter() - started,
+            extras={"iterations": getattr(solution, "iterations", 0)},
+        )
+
+    # ---------------------------------------------------------------- helpers
+    def _standing_plan(self, state: RobotState) -> Plan:
+        model = self.model
+        gait = Gait(model.discretisation)
+        support = Support(g0=state.phase, foot=np.array([int(gait.foot_index(state.phase))]))
+        cop = state.com[0] - state.com[2] / model.omega**2
+        return Plan(
+            t0=state.time,
+            period=model.period,
+            support=support,
+            com=state.com[None].copy(),
+            cop=cop[None].copy(),
+            footsteps=np.zeros((0, 2)),
+            omega=model.omega,
+        )
+
+    def _hold(self, state: RobotState) -> np.ndarray:
+        """CoP velocity that puts the capture point back on the CoP at the next instant."""
+        w, T = self.model.omega, self.model.period
+        d = state.com[1] / w + state.com[2] / w**2  # xi - p
+        g = np.exp(w * T)
+        return w * g * d / (g - 1.0)
+
+    def remaining_trajectory(self, state: RobotState) -> LIPMTrajectory:
+        """The followed plan from now, extended by standing still to a full horizon."""
+        model = self.model
+        N, T, w = model.horizon, model.period, model.omega
+        plan = self._plan
+        assert plan is not None
+        k0 = min(self._age, plan.horizon)
+        states = [state.com.copy()]
+        velocities = []
+        for k in range(k0, plan.horizon):
+            if k > k0:
+                states.append(plan.com[k].copy())
+            velocities.append(plan.cop_velocities[k])
+        last = plan.com[plan.horizon] if plan.horizon > k0 else state.com
+        p = last[0] - last[2] / w**2
+        e = last[0] - last[1] / w - p  # eta - p; the capture point is taken on the CoP
+        beta = np.exp(-w * T)
+        start = len(velocities)
+        for m in range(N - start):
+            if m > 0 or start > 0:
+                ek = e * beta**m
+                states.append(np.stack([p + ek / 2.0, -w * ek / 2.0, w**2 * ek / 2.0]))
+            velocities.append(np.zeros(2))
+        states_arr = np.array(states[: len(velocities)])
+        times = state.time + T * np.arange(len(velocities) + 1)
+        return LIPMTrajectory(times=times, states=states_arr, cop_velocities=np.array(velocities), omega=w)
+
+    def _ttd(self, state: RobotState, zones: DangerZones) -> float:
+        if len(zones) == 0:
+            return float("inf")
+        return float(time_to_danger(self.remaining_trajectory(state), zones, self.model.robot.radius))

@@ -1,0 +1,354 @@
+"""The MPC's prediction model and its constraint/objective blocks (paper §II, §V; SPEC §1, §3).
+
+Decision variables, in this order: the CoP at the sampling instants ``p_1 .. p_N`` (x then y; the
+CoP ``p_0`` is the robot's current one) and the future footsteps ``s_1 .. s_M`` (x then y). The CoP
+is linear between instants, so the CoP velocity of interval ``k`` is ``(p_{k+1} - p_k) / T``.
+
+Well-conditioned for every sampling. The LIPM is split into its unstable and stable modes, the
+offsets ``d = xi - p`` (capture point) and ``e = eta - p`` (``eta = c - c_dot / w``), which obey
+``d_dot = w d - p_dot`` and ``e_dot = -w e - p_dot``. ``e`` is integrated forward from the current
+state (it decays: ``beta = exp(-w T) < 1`` per interval); ``d`` is integrated *backward* from the
+stop condition ``d_N = 0`` (capture point on the CoP at ``t_N``, i.e. ``xi_dot = 0``: constraint
+(S)), which also decays. The stop constraint itself becomes the consistency equality
+``d_0 = sum_j beta^j (1 - beta) / w * p_dot_j`` with the current ``d_0``; no power of the unstable
+``exp(w T)`` ever appears, so the ``paper`` preset (``exp(w N T) ~ 1e24``) is as well posed as
+``fine``. Then ``c = p + (d + e) / 2``, ``c_dot = w (d - e) / 2`` and ``c_ddot = w^2 (c - p)``. The
+predicted CoM is exact whenever (S) holds, which level 1 of both hierarchies imposes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ttd_gym.config import Discretisation, RobotConfig
+from ttd_gym.robot.gait import DOUBLE_SUPPORT, Gait, Support
+from ttd_gym.robot.plan import Plan
+from ttd_gym.robot.plant import RobotState
+from ttd_gym.zones import DangerZones
+
+__all__ = ["Block", "MPCModel", "Layout"]
+
+
+@dataclass(frozen=True)
+class Block:
+    """Rows ``lower <= A x <= upper`` of one named group, with per-row weights."""
+
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    weights: np.ndarray | None = None
+
+    @property
+    def rows(self) -> int:
+        """Number of rows."""
+        return int(self.A.shape[0])
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each decision variable sits in ``x``."""
+
+    horizon: int  # N
+    footsteps: int  # M
+
+    @property
+    def n(self) -> int:
+        """Number of variables, 2 N + 2 M."""
+        return 2 * self.horizon + 2 * self.footsteps
+
+    def cop(self, axis: int) -> slice:
+        """Slice of ``p_1 .. p_N`` on ``axis``."""
+        return slice(axis * self.horizon, (axis + 1) * self.horizon)
+
+    def step(self, axis: int) -> slice:
+        """Slice of ``s_1 .. s_M`` on ``axis``."""
+        base = 2 * self.horizon + axis * self.footsteps
+        return slice(base, base + self.footsteps)
+
+
+class MPCModel:
+    """Builds the MPC's blocks from the robot's state and decodes a solution into a :class:`Plan`.
+
+    The affine maps from the CoP sequence to the CoM depend only on ``w``, ``T`` and ``N`` and are
+    computed once; each step only fills in the current state, supports and zones.
+    """
+
+    def __init__(
+        self,
+        robot: RobotConfig,
+        discretisation: Discretisation,
+        *,
+        velocity_weight: float = 0.5,
+        cop_weight: float = 150.0,
+    ) -> None:
+        self.robot = robot
+        self.discretisation = discretisation
+        self.gait = Gait(discretisation)
+        self.velocity_weight = velocity_weight
+        self.cop_weight = cop_weight
+        w, T, N = robot.omega, discretisation.period, discretisation.horizon
+        self.omega, self.period, self.horizon = w, T, N
+        beta = np.exp(-w * T)
+        gain = (1.0 - beta) / w
+        # p_dot = Dif @ P / T with P = [p_0, ..., p_N]
+        dif = (np.eye(N + 1, k=1) - np.eye(N + 1))[:N] / T  # (N, N+1)
+        k = np.arange(N + 1)[:, None]
+        j = np.arange(N)[None, :]
+        gd = np.where(j >= k, gain * beta ** np.maximum(j - k, 0), 0.0)  # (N+1, N): d = gd @ p_dot
+        ge = np.where(j < k, -gain * beta ** np.maximum(k - 1 - j, 0), 0.0)  # e = beta^k e0 + ge @ p_dot
+        d_map = gd @ dif  # (N+1, N+1) over P
+        e_map = ge @ dif
+        self.e_decay = beta ** np.arange(N + 1)  # coefficient of e_0
+        eye = np.eye(N + 1)
+        # c = Mc P + 0.5 e_decay e0 ; c_dot = Mv P - 0.5 w e_decay e0
+        self.Mc = eye + 0.5 * (d_map + e_map)
+        self.Mv = 0.5 * w * (d_map - e_map)
+        self.stop_row = d_map[0]  # d_0 = stop_row @ P  when (S) holds
+        self.d_map, self.e_map = d_map, e_map
+
+    # ------------------------------------------------------------------ helpers
+    def support(self, state: RobotState) -> Support:
+        """Supports of the horizon's instants from the robot's gait instant."""
+        return self.gait.support(state.phase, self.horizon)
+
+    def _known_foot(self, state: RobotState, support: Support) -> np.ndarray:
+        j = max(support.first, 0)
+        return state.feet[self.gait.side(j)]
+
+    def _foot_terms(
+        self, state: RobotState, support: Support, layout: Layout, axis: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """For instants 1..N: (selection (N, n) of the support centre's variable part, constant)."""
+        N = self.horizon
+        sel = np.zeros((N, layout.n))
+        const = np.zeros(N)
+        base = max(support.first, 0)
+        known = self._known_foot(state, support)[axis]
+        mid = state.feet[:, axis].mean()
+        for k in range(1, N + 1):
+            j = int(support.foot[k])
+            if j == DOUBLE_SUPPORT:
+                const[k - 1] = mid
+            elif j == base:
+                const[k - 1] = known
+            else:
+                sel[k - 1, layout.step(axis).start + (j - base - 1)] = 1.0
+        return sel, const
+
+    def layout(self, support: Support) -> Layout:
+        """The variable layout for these supports."""
+        return Layout(horizon=self.horizon, footsteps=int(support.future.size))
+
+    def com_maps(self, state: RobotState, layout: Layout, axis: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Affine maps (matrix (N+1, n), constant (N+1,)) of c, c_dot and p at instants 0..N."""
+        N = self.horizon
+        p0 = state.com[0, axis] - state.com[2, axis] / self.omega**2
+        eta0 = state.com[0, axis] - state.com[1, axis] / self.omega
+        e0 = eta0 - p0
+        out = {}
+        for name, M, ecoef in (
+            ("c", self.Mc, 0.5 * self.e_decay * e0),
+            ("v", self.Mv, -0.5 * self.omega * self.e_decay * e0),
+            ("p", np.eye(N + 1), np.zeros(N + 1)),
+        ):
+            mat = np.zeros((N + 1, layout.n))
+            mat[:, layout.cop(axis)] = M[:, 1:]
+            out[name] = (mat, M[:, 0] * p0 + ecoef)
+        return out
+
+    # ------------------------------------------------------------------ blocks
+    def blocks(
+        self,
+        state: RobotState,
+        zones: DangerZones,
+        reference_velocity: np.ndarray,
+        predicted_com: np.ndarray,
+    ) -> tuple[dict[str, Block], Support, Layout]:
+        """All blocks of the MPC at this instant.
+
+        Names: ``"walking"`` (W: CoP in support, CoM in its box, step region), ``"stop"`` (S),
+        ``"collision@k"`` for ``k = 1..N`` (C at instant k, one row per perceived person) and
+        ``"objectives"`` (O_s and O_r, weighted). ``predicted_com`` (N+1, 2) gives the normals of
+        the linearised collision constraints (the previous plan shifted by one interval).
+        """
+        robot = self.robot
+        N = self.horizon
+        support = self.support(state)
+        layout = self.layout(support)
+        n = layout.n
+        maps = [self.com_maps(state, layout, a) for a in (0, 1)]
+        feet = [self._foot_terms(state, support, layout, a) for a in (0, 1)]
+        hcop = robot.cop_half_size
+        hcom = robot.com_half_size
+        ds = support.foot[1:] == DOUBLE_SUPPORT
+
+        walk_A, walk_l, walk_u = [], [], []
+        for a in (0, 1):
+            pm, pc = maps[a]["p"]
+            cm, cc = maps[a]["c"]
+            fs, fc = feet[a]
+            # (2) CoP in the support foot's box (single-foot instants)
+            rows = ~ds
+            walk_A.append((pm[1:] - fs)[rows])
+            walk_l.append((fc - pc[1:] - hcop[a])[rows])
+            walk_u.append((fc - pc[1:] + hcop[a])[rows])
+            # (3) CoM in the box around the support centre
+            walk_A.append(cm[1:] - fs)
+            walk_l.append(fc - cc[1:] - hcom[a])
+            walk_u.append(fc - cc[1:] + hcom[a])
+        if np.any(ds):
+            # (2) in the standing double support: the convex hull of both feet's CoP boxes
+            normals, offsets = _hull_of_boxes(state.feet, hcop)
+            for k in np.nonzero(ds)[0] + 1:
+                rows = np.zeros((len(offsets), n))
+                const = np.zeros(len(offsets))
+                for a in (0, 1):
+                    pm, pc = maps[a]["p"]
+                    rows += normals[:, a : a + 1] * pm[k]
+                    const += normals[:, a] * pc[k]
+                walk_A.append(rows)
+                walk_l.append(np.full(len(offsets), -np.inf))
+                walk_u.append(offsets - const)
+        # (4) step region, footstep by footstep
+        future = support.future
+        if future.size:
+            base = max(support.first, 0)
+            known = self._known_foot(state, support)
+            for m, j in enumerate(future):
+                side = self.gait.side(int(j))
+                lat = robot.step_y if side == 0 else (-robot.step_y[1], -robot.step_y[0])
+                for a, bounds in ((0, robot.step_x), (1, lat)):
+                    row = np.zeros(n)
+                    row[layout.step(a).start + m] = 1.0
+                    offset = 0.0
+                    if j - 1 == base:
+                        offset = known[a]
+                    else:
+                        row[layout.step(a).start + m - 1] = -1.0
+                    walk_A.append(row[None])
+                    walk_l.append(np.array([bounds[0] + offset]))
+                    walk_u.append(np.array([bounds[1] + offset]))
+        blocks: dict[str, Block] = {
+            "walking": Block(np.vstack(walk_A), np.concatenate(walk_l), np.concatenate(walk_u))
+        }
+
+        # (S): d_0 = stop_row @ P on both axes
+        stop_A = np.zeros((2, n))
+        stop_b = np.zeros(2)
+        for a in (0, 1):
+            p0 = state.com[0, a] - state.com[2, a] / self.omega**2
+            xi0 = state.com[0, a] + state.com[1, a] / self.omega
+            stop_A[a, layout.cop(a)] = self.stop_row[1:]
+            stop_b[a] = (xi0 - p0) - self.stop_row[0] * p0
+        blocks["stop"] = Block(stop_A, stop_b, stop_b.copy())
+
+        # (C) linearised collision avoidance, one block per instant
+        P = len(zones)
+        if P:
+            times = state.time + self.period * np.arange(1, N + 1)
+            centres, radii = zones.at(times)  # (N, P, 2), (N, P)
+            sigma = robot.radius + radii  # (N, P)
+            normal = predicted_com[1:, None, :] - centres  # (N, P, 2)
+            dist = np.linalg.norm(normal, axis=-1)
+            bad = dist < 1e-9
+            if np.any(bad):
+                fallback = state.com[0][None, None, :] - centres
+                fdist = np.linalg.norm(fallback, axis=-1)
+                fallback = np.where(
+                    (fdist > 1e-9)[..., None], fallback / np.maximum(fdist, 1e-12)[..., None], np.array([-1.0, 0.0])
+                )
+                normal = np.where(bad[..., None], fallback, normal / np.maximum(dist, 1e-12)[..., None])
+            else:
+                normal = normal / dist[..., None]
+            cmx, ccx = maps[0]["c"]
+            cmy, ccy = maps[1]["c"]
+            for k in range(1, N + 1):
+                nk = normal[k - 1]  # (P, 2)
+                A = nk[:, :1] * cmx[k] + nk[:, 1:] * cmy[k]
+                lower = sigma[k - 1] + np.einsum("pa,pa->p", nk, centres[k - 1]) - nk[:, 0] * ccx[k] - nk[:, 1] * ccy[k]
+                blocks[f"collision@{k}"] = Block(A, lower, np.full(P, np.inf))
+
+        # (O_s) velocity tracking and (O_r) CoP centring at every instant 1..N
+        obj_A, obj_b, obj_w = [], [], []
+        vref = np.asarray(reference_velocity, dtype=np.float64)
+        for a in (0, 1):
+            vm, vc = maps[a]["v"]
+            obj_A.append(vm[1:])
+            obj_b.append(vref[a] - vc[1:])
+            obj_w.append(np.full(N, np.sqrt(self.velocity_weight)))
+        for a in (0, 1):
+            pm, pc = maps[a]["p"]
+            fs, fc = feet[a]
+            obj_A.append(pm[1:] - fs)
+            obj_b.append(fc - pc[1:])
+            obj_w.append(np.full(N, np.sqrt(self.cop_weight)))
+        b = np.concatenate(obj_b)
+        blocks["objectives"] = Block(np.vstack(obj_A), b, b.copy(), np.concatenate(obj_w))
+        return blocks, support, layout
+
+    # ------------------------------------------------------------------ decoding
+    def decode(self, x: np.ndarray, state: RobotState, support: Support, layout: Layout) -> Plan:
+        """The plan given by the solution ``x``."""
+        N = self.horizon
+        com = np.zeros((N + 1, 3, 2))
+        cop = np.zeros((N + 1, 2))
+        for a in (0, 1):
+            maps = self.com_maps(state, layout, a)
+            for row, name in ((0, "c"), (1, "v")):
+                mat, const = maps[name]
+                com[:, row, a] = mat @ x + const
+            mat, const = maps["p"]
+            cop[:, a] = mat @ x + const
+        com[:, 2, :] = self.omega**2 * (com[:, 0, :] - cop)
+        # instant 0 is the measured state exactly
+        com[0] = state.com
+        footsteps = np.stack([x[layout.step(0)], x[layout.step(1)]], axis=1)
+        return Plan(
+            t0=state.time,
+            period=self.period,
+            support=support,
+            com=com,
+            cop=cop,
+            footsteps=footsteps,
+            omega=self.omega,
+        )
+
+
+def _hull_of_boxes(feet: np.ndarray, half: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Half-planes ``normals @ p <= offsets`` of the convex hull of two axis-aligned boxes."""
+    hx, hy = half
+    corners = np.array([[sx * hx, sy * hy] for sx in (-1, 1) for sy in (-1, 1)])
+    points = np.vstack([foot + corners for foot in feet])
+    hull = _convex_hull(points)
+    normals, offsets = [], []
+    for i in range(len(hull)):
+        p, q = hull[i], hull[(i + 1) % len(hull)]
+        edge = q - p
+        normal = np.array([edge[1], -edge[0]])  # outward for a counter-clockwise hull
+        normal /= np.linalg.norm(normal)
+        normals.append(normal)
+        offsets.append(normal @ p)
+    return np.array(normals), np.array(offsets)
+
+
+def _convex_hull(points: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull (Andrew's monotone chain), collinear points dropped."""
+    pts = sorted(map(tuple, np.round(points, 12)))
+    pts = list(dict.fromkeys(pts))
+
+    def cross(o: tuple, a: tuple, b: tuple) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[tuple] = []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    upper: list[tuple] = []
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
