@@ -1,0 +1,223 @@
+"""One evaluation episode: a policy on a scenario, reduced to one row of ``episodes.csv``.
+
+Policy specifications (``policy_spec``) accepted everywhere in :mod:`evaluation`:
+
+* a name in ``baselines.names()`` (``"mpc_ps"``, ``"mpc_ttd"``): ``baselines.make(name)``;
+* a path to a saved model, a ``.zip`` file or a directory: ``agents.load(path)``;
+* a policy object with ``predict(observation, state=None, episode_start=None, deterministic=True)
+  -> (action, state)`` (SB3's ``PolicyPredictor``), ``name`` and optionally ``controller``,
+  ``preset`` and ``reset(seed=None)``. It must be picklable to run in worker processes.
+
+A policy runs on the env controller named by its ``controller`` attribute; an object without one
+runs on ``controller`` (the argument), ``"mpc_ttd"`` by default.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from evaluation.scenarios import Scenario
+from ttd_gym.errors import ConfigError
+
+__all__ = [
+    "DEFAULT_CONTROLLER",
+    "ENV_ID",
+    "policy_name",
+    "resolve_policy",
+    "run_episode",
+]
+
+ENV_ID = "ttd_gym/CrowdWalk-v0"
+DEFAULT_CONTROLLER = "mpc_ttd"
+
+# Resolved policies per worker process, keyed by their string specification (a baseline name or a
+# model path), so that a worker loads a model once and not once per episode.
+_CACHE: dict[str, Any] = {}
+
+
+def _baseline_names() -> list[str]:
+    import baselines
+
+    return list(baselines.names())
+
+
+def resolve_policy(spec: Any) -> Any:
+    """The policy object a specification stands for (see the module docstring)."""
+    if isinstance(spec, os.PathLike):
+        spec = os.fspath(spec)
+    if isinstance(spec, str):
+        if spec in _CACHE:
+            return _CACHE[spec]
+        names = _baseline_names()
+        if spec in names:
+            import baselines
+
+            policy = baselines.make(spec)
+        elif spec.endswith(".zip") or Path(spec).is_dir():
+            if not Path(spec).exists():
+                raise ConfigError(f"policy {spec!r}: no saved model at that path")
+            import agents
+
+            policy = agents.load(spec)
+        else:
+            close = difflib.get_close_matches(spec, names, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(
+                f"unknown policy {spec!r}: expected one of {names}, a saved model (.zip or "
+                f"directory) or a policy object{hint}"
+            )
+        _CACHE[spec] = policy
+        return policy
+    if not callable(getattr(spec, "predict", None)):
+        raise ConfigError(
+            f"policy {spec!r} has no predict(observation, state, episode_start, deterministic) "
+            "method; pass a baseline name, a saved model path or a policy object"
+        )
+    return spec
+
+
+def policy_name(policy: Any) -> str:
+    """The name a resolved policy is recorded under (its ``name``, else its class name)."""
+    name = getattr(policy, "name", None)
+    if not isinstance(name, str) or not name:
+        name = type(policy).__name__
+    return name
+
+
+def _controller_of(policy: Any, controller: str | None) -> str:
+    own = getattr(policy, "controller", None)
+    if isinstance(own, str) and own:
+        return own
+    return controller if controller is not None else DEFAULT_CONTROLLER
+
+
+def _check_preset(policy: Any, preset: str) -> None:
+    own = getattr(policy, "preset", None)
+    if own is not None and own != preset:
+        raise ConfigError(
+            f"policy {policy_name(policy)!r} was made for preset {own!r}, asked to run on "
+            f"{preset!r}: evaluate it with preset={own!r}"
+        )
+
+
+def _horizon_time(preset: str) -> float:
+    import ttd_gym
+
+    return float(ttd_gym.preset(preset).horizon_time)
+
+
+def run_episode(
+    policy_spec: Any,
+    scenario: Scenario,
+    preset: str = "fine",
+    env_kwargs: Mapping[str, Any] | None = None,
+    *,
+    controller: str | None = None,
+    name: str | None = None,
+) -> dict[str, Any]:
+    """Run ``policy_spec`` on ``scenario`` until the first collision or the time limit.
+
+    Returns one row with the columns of :data:`evaluation.results.COLUMNS`. ``env_kwargs`` are
+    extra keyword arguments of the environment (e.g. ``max_time``); ``name`` overrides the
+    policy's recorded name. The TTD statistics cap every step's TTD (``inf`` included) at the MPC
+    horizon ``N T`` of the preset, the longest TTD a plan can certify.
+    """
+    import gymnasium
+
+    import ttd_gym  # noqa: F401  (registers the environment)
+
+    if not isinstance(scenario, Scenario):
+        raise ConfigError(f"scenario must be an evaluation.scenarios.Scenario, got {scenario!r}")
+    policy = resolve_policy(policy_spec)
+    _check_preset(policy, preset)
+    kwargs = dict(env_kwargs or {})
+    for reserved in ("controller", "preset", "crowd_size", "position_error", "velocity_error"):
+        if reserved in kwargs:
+            raise ConfigError(
+                f"env_kwargs must not set {reserved!r}: the harness sets it from the policy, the "
+                "preset argument and the scenario"
+            )
+    horizon = _horizon_time(preset)
+
+    start = time.perf_counter()
+    env = gymnasium.make(
+        ENV_ID,
+        controller=_controller_of(policy, controller),
+        preset=preset,
+        crowd_size=scenario.crowd_size,
+        position_error=scenario.position_error,
+        velocity_error=scenario.velocity_error,
+        **kwargs,
+    )
+    try:
+        reset = getattr(policy, "reset", None)
+        if callable(reset):
+            reset(seed=scenario.seed)
+        obs, info = env.reset(seed=scenario.seed)
+        t0 = float(info.get("time", 0.0))
+        previous = np.asarray(info["com"], dtype=float) if "com" in info else None
+        distance = 0.0
+        clearance = math.inf
+        ttds: list[float] = []
+        fallbacks = 0
+        failures = 0
+        steps = 0
+        state = None
+        episode_start = np.ones((1,), dtype=bool)
+        while True:
+            action, state = policy.predict(
+                obs, state=state, episode_start=episode_start, deterministic=True
+            )
+            episode_start = np.zeros((1,), dtype=bool)
+            obs, _reward, terminated, truncated, info = env.step(action)
+            steps += 1
+            com = np.asarray(info["com"], dtype=float)
+            if previous is not None:
+                distance += float(np.linalg.norm(com - previous))
+            previous = com
+            clearance = min(clearance, float(info["clearance"]))
+            ttd = float(info["ttd"])
+            ttds.append(min(ttd, horizon) if not math.isnan(ttd) else math.nan)
+            fallbacks += bool(info["fallback"])
+            failures += info["solver_status"] != "optimal"
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    collided = bool(info.get("collision", False))
+    duration = float(info["time"]) - t0
+    nan = math.nan
+    ttd_array = np.asarray(ttds, dtype=float)
+    return {
+        "policy": name if name is not None else policy_name(policy),
+        "preset": preset,
+        "scenario": scenario.id,
+        "crowd_size": scenario.crowd_size,
+        "position_error": scenario.position_error,
+        "velocity_error": scenario.velocity_error,
+        "crowd_index": scenario.crowd_index,
+        "seed": scenario.seed,
+        "collided": collided,
+        "collision_time": float(info["collision_time"]) if collided else nan,
+        "relative_velocity": float(info["relative_velocity"]) if collided else nan,
+        "robot_speed": float(info["robot_speed"]) if collided else nan,
+        "normal_speed": float(info["normal_speed"]) if collided else nan,
+        "min_distance": clearance,
+        "distance_walked": distance,
+        "mean_speed": distance / duration if duration > 0 else nan,
+        "mean_ttd": float(np.nanmean(ttd_array)) if np.isfinite(ttd_array).any() else nan,
+        "min_ttd": float(np.nanmin(ttd_array)) if np.isfinite(ttd_array).any() else nan,
+        "fallbacks": int(fallbacks),
+        "solver_failures": int(failures),
+        "episode_length": int(steps),
+        "duration": duration,
+        "wall_time": time.perf_counter() - start,
+    }
