@@ -18,6 +18,23 @@ from ttd_gym.errors import ConfigError, SimulationError, TTDGymError
 
 __version__ = "0.1.0"
 
+
+def _register_envs() -> None:
+    """Register ``ttd_gym/CrowdWalk-v0`` (and its bare alias ``CrowdWalk-v0``, the id that
+    ``gymnasium.make("ttd_gym:CrowdWalk-v0")`` looks up after importing this package).
+
+    The entry point is a lazy string, so registering imports neither the environment nor its
+    controllers. No ``max_episode_steps``: the environment truncates itself at ``max_time``.
+    """
+    from gymnasium.envs.registration import register, registry
+
+    for env_id in ("ttd_gym/CrowdWalk-v0", "CrowdWalk-v0"):
+        if env_id not in registry:
+            register(id=env_id, entry_point="ttd_gym.envs.crowd_walk:CrowdWalkEnv")
+
+
+_register_envs()
+
 __all__ = [
     "__version__",
     "PRESETS",

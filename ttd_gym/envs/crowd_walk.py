@@ -1,0 +1,644 @@
+"""``ttd_gym/CrowdWalk-v0``: a LIPM biped walking through a blind crowd under a walking MPC.
+
+The environment glues the domain models together (robot plant, crowd, perception, geometry) and
+delegates locomotion to a :class:`~ttd_gym.control.WalkingController` (MPC_PS or MPC_TTD from
+``baselines``). The agent only adjusts the MPC's reference velocity; the zero action is exactly the
+plain MPC baseline of the paper.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ttd_gym.config import CrowdConfig, Discretisation, PerceptionConfig, RobotConfig
+from ttd_gym.config import preset as resolve_preset
+from ttd_gym.control import ControlStep, WalkingController, controller_names, make_controller
+from ttd_gym.crowd import Crowd, generate_crowd
+from ttd_gym.errors import ConfigError, SimulationError
+from ttd_gym.geometry import clearance, first_contact
+from ttd_gym.perception import perceive
+from ttd_gym.robot.gait import DOUBLE_SUPPORT, LEFT
+from ttd_gym.robot.plant import Plant, RobotState
+from ttd_gym.validation import (
+    check_choice,
+    check_finite,
+    check_int,
+    check_nonnegative,
+    check_pair,
+    check_positive,
+    unknown_key_error,
+)
+from ttd_gym.zones import DangerZones
+
+__all__ = ["CrowdWalkEnv", "OBSERVATION_FIELDS", "ZONE_FIELDS", "REWARD_WEIGHTS", "WallTime"]
+
+#: Names of the fixed (robot, plan and controller) part of the observation, in order.
+OBSERVATION_FIELDS: tuple[str, ...] = (
+    "com_velocity_x",  # [m/s]
+    "com_velocity_y",
+    "com_rel_support_x",  # [m] CoM minus the support centre
+    "com_rel_support_y",
+    "capture_point_rel_support_x",  # [m] capture point minus the support centre
+    "capture_point_rel_support_y",
+    "reference_velocity_x",  # [m/s] reference applied over the last interval
+    "reference_velocity_y",
+    "support",  # +1 left foot, -1 right foot, 0 standing double support
+    "time_fraction",  # time / max_time
+    "ttd_scaled",  # min(TTD, N T) / (N T) of the plan followed over the last interval
+    "ttd_infinite",  # 1 if that TTD is +inf
+    "fallback",  # 1 if the controller fell back on its previous plan
+    "violation_first_level",  # min(log1p(v_1), cap)
+    "violation_collision_levels",  # min(log1p(sum of the levels between first and last), cap)
+    "violation_last_level",  # min(log1p(v_P), cap)
+)
+#: Fields of each of the K danger-zone slots that follow, in order.
+ZONE_FIELDS: tuple[str, ...] = (
+    "rel_x",  # [m] estimated centre minus CoM
+    "rel_y",
+    "velocity_x",  # [m/s] estimated velocity
+    "velocity_y",
+    "radius",  # [m] current radius of the zone
+    "growth",  # [m/s] growth rate of the radius
+    "present",  # 1 for a perceived zone, 0 for an empty slot
+)
+#: Default reward weights (see the class docstring).
+REWARD_WEIGHTS: dict[str, float] = {"progress": 1.0, "collision": 10.0, "ttd": 0.1, "action": 0.05}
+
+_VELOCITY_BOUND = 3.0  # [m/s] robot and people velocities in the observation are clipped to this
+_COM_BOUND = 2.0  # [m] CoM relative to the support centre
+_CAPTURE_BOUND = 3.0  # [m] capture point relative to the support centre
+_VIOLATION_CAP = 20.0  # log1p-scaled violations are clipped to [0, cap]; NaN (not solved) -> cap
+_MIN_BOUND_WIDTH = 0.01  # half-width / upper bound used where a range would collapse to a point
+_MIN_PROGRESS_SPEED = 0.1  # [m/s] floor of the progress normaliser
+_RENDER_MODES = ("rgb_array", "human")
+_SUPPORT_NAMES = {LEFT: "left", DOUBLE_SUPPORT: "double"}
+
+
+class WallTime(float):
+    """A wall-clock duration [s]: a float that compares equal to any other :class:`WallTime`.
+
+    Solve times are measurements of the machine, not outputs of the simulation. Making them equal
+    to each other keeps two seeded episodes (and Gymnasium's step-determinism check) exactly equal
+    on everything that *is* simulated, while arithmetic, ``float(t)``, NumPy arrays and comparisons
+    with plain floats behave as for any float.
+    """
+
+    __slots__ = ()
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, WallTime):
+            return True
+        return float.__eq__(self, other)  # type: ignore[no-any-return]
+
+    def __ne__(self, other: object) -> bool:
+        return not self.__eq__(other)
+
+    __hash__ = None  # type: ignore[assignment]  # equal to every WallTime: not hashable
+
+    def __reduce__(self) -> tuple[type, tuple[float]]:
+        return (WallTime, (float(self),))
+
+    def __repr__(self) -> str:
+        return f"WallTime({float(self)!r})"
+
+
+class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
+    """A biped robot (LIPM, HRP-2) walking through a blind crowd, driven by a walking MPC.
+
+    ## Description
+
+    Implements the simulated protocol of Ciocca, Wieber and Fraichard, "Time to Danger, an
+    Alternative to Passive Safety for the Locomotion of a Biped Robot in a Crowd" (IROS 2023).
+    The robot starts at rest at the origin and walks along +x through a crowd of ``crowd_size``
+    people who walk towards it at constant velocity and never react (a *blind crowd*). People are
+    perceived only inside the field of view (a disc of ``fov_radius`` around the CoM), with
+    position/velocity errors, as *danger zones* that grow with time. Every sampling period ``T``
+    (0.1 s for the ``fine`` preset, 1 s for ``paper``) a walking controller (MPC_TTD by default,
+    or MPC_PS) plans ``N`` intervals ahead from the perceived zones and the plant applies the first
+    interval exactly; collisions are checked in continuous time against the *true* people.
+
+    The agent's action only adjusts the controller's reference velocity, so any policy inherits the
+    MPC's balance guarantees. With the zero action the environment reproduces the plain MPC
+    baseline exactly.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``: the reference velocity handed to the controller is
+    ``v_ref = reference_velocity + max_adjustment * clip(action, -1, 1)`` [m/s]. Out-of-range
+    actions are clipped (the action penalty uses the clipped action); NaN or infinite actions raise
+    :class:`~ttd_gym.errors.ConfigError`.
+
+    ## Observation Space
+
+    ``Box(low, high, (16 + 7 K,), float32)`` with ``K = observed_zones``. Positions are in the world
+    frame (x forward), relative to the CoM or to the support centre. Values outside the bounds are
+    clipped (the bounds are generous; see ``docs/env.md``).
+
+    | index | field | unit / range |
+    |---|---|---|
+    | 0-1 | CoM velocity (x, y) | m/s, clipped to ±3 |
+    | 2-3 | CoM minus the support centre (stance foot, or middle of both feet) | m, ±2 |
+    | 4-5 | capture point minus the support centre | m, ±3 |
+    | 6-7 | reference velocity applied over the last interval (``reference_velocity`` at reset) | m/s, nominal ± max(``max_adjustment``, 0.01) |
+    | 8 | support: +1 left foot, -1 right foot, 0 standing double support | [-1, 1] |
+    | 9 | time / ``max_time`` | [0, 1] |
+    | 10 | TTD of the plan followed over the last interval, ``min(TTD, N T) / (N T)`` (1 at reset) | [0, 1] |
+    | 11 | 1 if that TTD is +inf (also at reset, before any plan) | {0, 1} |
+    | 12 | 1 if the controller fell back on its previous plan | {0, 1} |
+    | 13 | first level's optimal violation, ``min(log1p(v), 20)`` (NaN = not solved -> 20) | [0, 20] |
+    | 14 | the same for the sum of the levels between the first and the last (MPC_TTD's collision levels; 0 for MPC_PS, whose collision rows are in level 1) | [0, 20] |
+    | 15 | the same for the last level (the objectives) | [0, 20] |
+    | 16 + 7 k + 0-1 | zone k: estimated centre minus CoM | m, ±(``fov_radius`` + ``position_error``) |
+    | 16 + 7 k + 2-3 | zone k: estimated velocity | m/s, ±3 |
+    | 16 + 7 k + 4 | zone k: current radius | m, [0, R_person + ``position_error``] |
+    | 16 + 7 k + 5 | zone k: radius growth rate | m/s, [0, max(``velocity_error``, 0.01)] |
+    | 16 + 7 k + 6 | zone k: 1 if present, 0 for an empty slot (all fields 0) | {0, 1} |
+
+    The K slots hold the zones perceived at the current instant, nearest centre first (ties by
+    person index); beyond K zones the farthest are left out.
+
+    ## Rewards
+
+    The reward is the sum of named terms, each exposed in ``info["rewards"]``; weights are the
+    ``reward_weights`` argument (defaults in :data:`REWARD_WEIGHTS`):
+
+    * ``progress`` = ``w_progress * Δx / (max(|reference_velocity|, 0.1) * T)``: forward progress of
+      the CoM over the step, 1 per step when walking at the nominal reference speed along +x;
+    * ``collision`` = ``-w_collision`` if the robot touched a person during the step, else 0;
+    * ``ttd`` = ``w_ttd * min(TTD, N T) / (N T)`` for the plan followed over the step;
+    * ``action`` = ``-w_action * mean(clip(action, -1, 1) ** 2)``.
+
+    ``info["cost"]`` is 1.0 on a step with a collision, else 0.0 (Safety-Gymnasium's convention).
+
+    ## Starting State
+
+    The robot stands at rest at the origin in double support, its CoM between its feet. The crowd is
+    drawn by :func:`~ttd_gym.crowd.generate_crowd` from ``self.np_random`` (people uniform over a
+    10 x 8 m area 4 to 14 m ahead, outside the field of view, walking at -0.5 m/s along x), unless
+    ``reset(options={"crowd": crowd})`` supplies one. Perception errors are drawn from the same
+    generator at every instant, for every person, so the stream is the same whatever the policy.
+
+    ## Episode End
+
+    * Termination: at the first collision (``‖c(t) − z(t)‖ < R_robot + R_person`` at any time of
+      the step, true positions), unless ``continue_after_collision=True``.
+    * Truncation: after ``ceil(max_time / T)`` steps (200 for ``fine``, 20 for ``paper`` with the
+      default 20 s). The registry sets no ``max_episode_steps``: the environment truncates itself.
+
+    ## Arguments
+
+    * ``controller``: ``"mpc_ttd"`` (default), ``"mpc_ps"`` or a
+      :class:`~ttd_gym.control.WalkingController` object (owned by this environment from then on).
+    * ``preset``: ``"fine"`` (default, T = 0.1 s), ``"paper"`` (T = 1 s) or a
+      :class:`~ttd_gym.config.Discretisation`.
+    * ``crowd_size``: number of people Z (default: ``crowd_config.size``, 16).
+    * ``position_error`` [m], ``velocity_error`` [m/s]: perception error magnitudes (default 0).
+    * ``error_model``: ``"fixed"`` (exact magnitudes, the paper) or ``"disc"`` (uniform in the disc).
+    * ``max_adjustment`` [m/s]: scale of the action (default 0.3).
+    * ``reference_velocity`` [m/s]: the nominal reference (default (0.5, 0.0)).
+    * ``max_time`` [s]: episode length (default 20).
+    * ``observed_zones``: number K of zone slots (default 8).
+    * ``continue_after_collision``: keep going after a collision (default False).
+    * ``reward_weights``: dict overriding some of ``progress``, ``collision``, ``ttd``, ``action``.
+    * ``robot``: a :class:`~ttd_gym.config.RobotConfig` (default HRP-2).
+    * ``crowd_config``: a :class:`~ttd_gym.config.CrowdConfig` (default: the paper's scenario).
+    * ``fov_radius`` [m]: field of view radius (default 4).
+    * ``render_mode``: None, ``"rgb_array"`` or ``"human"``.
+
+    Every invalid argument raises :class:`~ttd_gym.errors.ConfigError` naming it.
+
+    ## Info
+
+    ``time, com, com_velocity, cop, support_foot, reference_velocity, ttd, collision, fallback,
+    solver_status, solve_time (a WallTime), violations, clearance, rewards, cost, collision_count``;
+    on a step with a collision also ``collision_time, relative_velocity, robot_speed,
+    normal_speed, person``.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": list(_RENDER_MODES), "render_fps": 10}
+
+    def __init__(
+        self,
+        controller: str | WalkingController = "mpc_ttd",
+        preset: str | Discretisation = "fine",
+        crowd_size: int | None = None,
+        position_error: float = 0.0,
+        velocity_error: float = 0.0,
+        error_model: str = "fixed",
+        max_adjustment: float = 0.3,
+        reference_velocity: tuple[float, float] = (0.5, 0.0),
+        max_time: float = 20.0,
+        observed_zones: int = 8,
+        continue_after_collision: bool = False,
+        reward_weights: Mapping[str, float] | None = None,
+        robot: RobotConfig | None = None,
+        crowd_config: CrowdConfig | None = None,
+        fov_radius: float = 4.0,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__()
+        # --- validation (every error names the argument) ---
+        if isinstance(controller, str):
+            check_choice("controller", controller, controller_names())
+            self.controller: WalkingController = make_controller(controller)
+        elif isinstance(controller, WalkingController):
+            self.controller = controller
+        else:
+            raise ConfigError(
+                f"controller must be one of {controller_names()} or a WalkingController object, "
+                f"got {controller!r}"
+            )
+        if not isinstance(preset, (str, Discretisation)):
+            raise ConfigError(f"preset must be one of ['fine', 'paper'] or a Discretisation, got {preset!r}")
+        self.discretisation: Discretisation = resolve_preset(preset)
+        if robot is None:
+            robot = RobotConfig()
+        elif not isinstance(robot, RobotConfig):
+            raise ConfigError(f"robot must be a RobotConfig or None, got {robot!r}")
+        self.robot: RobotConfig = robot
+        if crowd_config is None:
+            crowd_config = CrowdConfig()
+        elif not isinstance(crowd_config, CrowdConfig):
+            raise ConfigError(f"crowd_config must be a CrowdConfig or None, got {crowd_config!r}")
+        if crowd_size is not None:
+            size = check_int("crowd_size", crowd_size, minimum=0)
+            crowd_config = dataclasses.replace(crowd_config, size=size)
+        self.crowd_config: CrowdConfig = crowd_config
+        self.perception = PerceptionConfig(
+            fov_radius=check_positive("fov_radius", fov_radius),
+            position_error=check_nonnegative("position_error", position_error),
+            velocity_error=check_nonnegative("velocity_error", velocity_error),
+            error_model=check_choice("error_model", error_model, ("fixed", "disc")),
+        )
+        self.max_adjustment = check_nonnegative("max_adjustment", max_adjustment)
+        self.reference_velocity = np.array(check_pair("reference_velocity", reference_velocity))
+        self.reference_velocity.setflags(write=False)
+        self.max_time = check_positive("max_time", max_time)
+        self.observed_zones = check_int("observed_zones", observed_zones, minimum=0)
+        if not isinstance(continue_after_collision, (bool, np.bool_)):
+            raise ConfigError(f"continue_after_collision must be True or False, got {continue_after_collision!r}")
+        self.continue_after_collision = bool(continue_after_collision)
+        self.reward_weights = _reward_weights(reward_weights)
+        if render_mode is not None and render_mode not in _RENDER_MODES:
+            raise ConfigError(
+                f"render_mode must be one of {[None, *_RENDER_MODES]}, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+
+        # --- derived quantities ---
+        self.plant = Plant(self.robot, self.discretisation)
+        self.period = self.discretisation.period
+        self.horizon_time = self.discretisation.horizon_time
+        self.max_steps = max(1, math.ceil(self.max_time / self.period - 1e-9))
+        self._progress_scale = max(float(np.linalg.norm(self.reference_velocity)), _MIN_PROGRESS_SPEED) * self.period
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.period}
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        low, high = self._observation_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._low = self.observation_space.low.astype(np.float64)
+        self._high = self.observation_space.high.astype(np.float64)
+
+        # --- episode state (set by reset) ---
+        self._configured = False
+        self._state: RobotState | None = None
+        self._crowd: Crowd | None = None
+        self._zones: DangerZones | None = None
+        self._last: ControlStep | None = None
+        self._v_ref = self.reference_velocity.copy()
+        self._steps = 0
+        self._done = False
+        self._collision_count = 0
+        self._renderer: Any = None
+        self._cop_trail: list[np.ndarray] = []
+        self._footsteps: list[np.ndarray] = []
+
+    # ---------------------------------------------------------------------------------------------
+    # Gymnasium API
+    # ---------------------------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode; ``options={"crowd": Crowd}`` replaces the drawn crowd."""
+        super().reset(seed=seed)
+        crowd: Crowd | None = None
+        if options is not None:
+            if not isinstance(options, Mapping):
+                raise ConfigError(f"options must be a dict or None, got {options!r}")
+            for key in options:
+                if key != "crowd":
+                    raise unknown_key_error("reset option", key, ("crowd",))
+            if "crowd" in options:
+                crowd = options["crowd"]
+                if not isinstance(crowd, Crowd):
+                    raise ConfigError(f"options['crowd'] must be a ttd_gym.crowd.Crowd, got {crowd!r}")
+        if crowd is None:
+            crowd = generate_crowd(
+                self.crowd_config, self.np_random, fov_radius=self.perception.fov_radius, robot_position=(0.0, 0.0)
+            )
+        if not self._configured:
+            self.controller.configure(self.robot, self.discretisation)
+            self._configured = True
+        self.controller.reset()
+        self._crowd = crowd
+        self._state = self.plant.initial_state((0.0, 0.0))
+        self._zones = perceive(crowd, self._state.time, self._state.position, self.perception, self.np_random)
+        self._last = None
+        self._v_ref = self.reference_velocity.copy()
+        self._steps = 0
+        self._done = False
+        self._collision_count = 0
+        if self.render_mode is not None:
+            self._cop_trail = [self.plant.cop(self._state)]
+            self._footsteps = [foot.copy() for foot in self._state.feet]
+        info = self._info(
+            contact=None,
+            clearance_value=_point_clearance(self._state.position, crowd, 0.0, self.robot.radius),
+            rewards={name: 0.0 for name in REWARD_WEIGHTS},
+        )
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Advance one sampling period with the reference velocity adjusted by ``action``."""
+        self._require_reset()
+        if self._done:
+            raise SimulationError("CrowdWalkEnv.step() called after the episode ended; call reset()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ConfigError(f"action must have shape (2,), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ConfigError(f"action must be finite, got {a.tolist()!r}")
+        clipped = np.clip(a, -1.0, 1.0)
+        v_ref = self.reference_velocity + self.max_adjustment * clipped
+
+        state = self._state
+        cs = self.controller.step(state, self._zones, v_ref)
+        if math.isnan(cs.ttd):
+            raise SimulationError(f"controller {self.controller.name!r} returned a NaN Time to Danger")
+        new_state, interval = self.plant.step(state, cs.cop_velocity, cs.landing, cs.advance)
+        contact = first_contact(interval, self._crowd, self.robot.radius)
+        clear = clearance(interval, self._crowd, self.robot.radius, interval.start, interval.end)
+        zones = perceive(self._crowd, new_state.time, new_state.position, self.perception, self.np_random)
+
+        self._state, self._zones, self._last, self._v_ref = new_state, zones, cs, v_ref
+        self._steps += 1
+        if contact is not None:
+            self._collision_count += 1
+        if self.render_mode is not None:
+            self._cop_trail.append(self.plant.cop(new_state))
+            if cs.landing is not None:
+                self._footsteps.append(np.asarray(cs.landing, dtype=np.float64).copy())
+
+        rewards = self._rewards(state, new_state, cs, clipped, contact is not None)
+        terminated = contact is not None and not self.continue_after_collision
+        truncated = (not terminated) and self._steps >= self.max_steps
+        self._done = terminated or truncated
+        info = self._info(contact=contact, clearance_value=clear, rewards=rewards)
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), float(sum(rewards.values())), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (``rgb_array``), or draw it in a window (``human``; None returned)."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "CrowdWalkEnv.render() called without a render_mode; pass render_mode='rgb_array' "
+                "or 'human' to the constructor"
+            )
+            return None
+        if self._state is None:
+            raise SimulationError("CrowdWalkEnv.render() called before reset()")
+        from ttd_gym.rendering import CrowdRenderer, Scene
+
+        if self._renderer is None:
+            self._renderer = CrowdRenderer()
+        frame = self._renderer.draw(self._scene(Scene))
+        if self.render_mode == "human":
+            self._renderer.show(frame, fps=self.metadata["render_fps"])
+            return None
+        return frame
+
+    def close(self) -> None:
+        """Release the renderer (idempotent)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # matplotlib figures and windows do not travel
+        return state
+
+    # ---------------------------------------------------------------------------------------------
+    # Read-only views of the episode (for evaluation code and tests)
+    # ---------------------------------------------------------------------------------------------
+    @property
+    def robot_state(self) -> RobotState | None:
+        """The robot's state now (None before the first reset)."""
+        return self._state
+
+    @property
+    def crowd(self) -> Crowd | None:
+        """The true crowd of the episode (None before the first reset)."""
+        return self._crowd
+
+    @property
+    def zones(self) -> DangerZones | None:
+        """The danger zones perceived now."""
+        return self._zones
+
+    @property
+    def last_control(self) -> ControlStep | None:
+        """The controller's decision of the last step (None right after reset)."""
+        return self._last
+
+    # ---------------------------------------------------------------------------------------------
+    # Internals
+    # ---------------------------------------------------------------------------------------------
+    def _require_reset(self) -> tuple[RobotState, Crowd, DangerZones]:
+        if self._state is None or self._crowd is None or self._zones is None:
+            raise SimulationError("CrowdWalkEnv used before reset(); call reset() first")
+        return self._state, self._crowd, self._zones
+
+    def _observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        adj = max(self.max_adjustment, _MIN_BOUND_WIDTH)  # equal bounds would make a degenerate Box
+        ref = self.reference_velocity
+        v, cm, cp, cap = _VELOCITY_BOUND, _COM_BOUND, _CAPTURE_BOUND, _VIOLATION_CAP
+        low = [-v, -v, -cm, -cm, -cp, -cp, ref[0] - adj, ref[1] - adj, -1, 0, 0, 0, 0, 0, 0, 0]
+        high = [v, v, cm, cm, cp, cp, ref[0] + adj, ref[1] + adj, 1, 1, 1, 1, 1, cap, cap, cap]
+        reach = self.perception.fov_radius + self.perception.position_error
+        r_max = self.crowd_config.person_radius + self.perception.position_error
+        zone_low = [-reach, -reach, -v, -v, 0.0, 0.0, 0.0]
+        growth = max(self.perception.velocity_error, _MIN_BOUND_WIDTH)
+        zone_high = [reach, reach, v, v, r_max, growth, 1.0]
+        low += zone_low * self.observed_zones
+        high += zone_high * self.observed_zones
+        return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
+
+    def _observation(self) -> np.ndarray:
+        state, _, zones = self._require_reset()
+        centre = self.plant.support_centre(state)
+        side = self.plant.stance_foot(state)
+        support = 0.0 if side == DOUBLE_SUPPORT else (1.0 if side == LEFT else -1.0)
+        cs = self._last
+        if cs is None:
+            ttd_scaled, ttd_inf, fallback, viol = 1.0, 1.0, 0.0, (0.0, 0.0, 0.0)
+        else:
+            ttd_inf = 1.0 if math.isinf(cs.ttd) else 0.0
+            ttd_scaled = min(max(cs.ttd, 0.0), self.horizon_time) / self.horizon_time
+            fallback = 1.0 if cs.fallback else 0.0
+            viol = _violation_summary(cs.violations)
+        head = np.concatenate(
+            [
+                state.velocity,
+                state.position - centre,
+                self.plant.capture_point(state) - centre,
+                self._v_ref,
+                [support, min(state.time / self.max_time, 1.0), ttd_scaled, ttd_inf, fallback],
+                viol,
+            ]
+        )
+        slots = np.zeros((self.observed_zones, len(ZONE_FIELDS)))
+        if len(zones) and self.observed_zones:
+            rel = zones.centres - state.position
+            order = np.lexsort((zones.ids, np.hypot(rel[:, 0], rel[:, 1])))[: self.observed_zones]
+            n = order.size
+            slots[:n, 0:2] = rel[order]
+            slots[:n, 2:4] = zones.velocities[order]
+            slots[:n, 4] = zones.radii[order] + zones.growth[order] * (state.time - zones.time)
+            slots[:n, 5] = zones.growth[order]
+            slots[:n, 6] = 1.0
+        obs = np.concatenate([head, slots.reshape(-1)])
+        return np.clip(obs, self._low, self._high).astype(np.float32)
+
+    def _rewards(
+        self, before: RobotState, after: RobotState, cs: ControlStep, action: np.ndarray, collided: bool
+    ) -> dict[str, float]:
+        w = self.reward_weights
+        ttd_scaled = min(max(cs.ttd, 0.0), self.horizon_time) / self.horizon_time
+        return {
+            "progress": w["progress"] * float(after.position[0] - before.position[0]) / self._progress_scale,
+            "collision": -w["collision"] if collided else 0.0,
+            "ttd": w["ttd"] * ttd_scaled,
+            "action": -w["action"] * float(np.mean(action**2)),
+        }
+
+    def _info(self, contact: Any, clearance_value: float, rewards: dict[str, float]) -> dict[str, Any]:
+        state, _, _ = self._require_reset()
+        cs = self._last
+        side = self.plant.stance_foot(state)
+        info: dict[str, Any] = {
+            "time": float(state.time),
+            "com": state.position.copy(),
+            "com_velocity": state.velocity.copy(),
+            "cop": self.plant.cop(state),
+            "support_foot": _SUPPORT_NAMES.get(side, "right"),
+            "reference_velocity": self._v_ref.copy(),
+            "ttd": float(cs.ttd) if cs is not None else math.inf,
+            "collision": contact is not None,
+            "fallback": bool(cs.fallback) if cs is not None else False,
+            "solver_status": str(cs.status) if cs is not None else "not_run",
+            "solve_time": WallTime(cs.solve_time if cs is not None else 0.0),
+            "violations": (
+                np.array(cs.violations, dtype=np.float64)
+                if cs is not None
+                else np.full(len(self.controller.level_names), np.nan)
+            ),
+            "clearance": float(clearance_value),
+            "rewards": dict(rewards),
+            "cost": 1.0 if contact is not None else 0.0,
+            "collision_count": self._collision_count,
+        }
+        if contact is not None:
+            info["collision_time"] = float(contact.time)
+            info["relative_velocity"] = _plain(contact.relative_velocity)
+            info["robot_speed"] = _plain(contact.robot_speed)
+            info["normal_speed"] = _plain(contact.normal_speed)
+            info["person"] = int(contact.person)
+        return info
+
+    def _scene(self, scene_type: Any) -> Any:
+        state, crowd, zones = self._require_reset()
+        plan_path = None
+        if self._last is not None:
+            trajectory = self._last.plan.trajectory()
+            plan_path = trajectory.position(np.linspace(trajectory.start, trajectory.end, 60))
+        centres, radii = zones.at(state.time)
+        return scene_type(
+            time=float(state.time),
+            com=state.position.copy(),
+            feet=state.feet.copy(),
+            stance=int(self.plant.stance_foot(state)),
+            robot_radius=self.robot.radius,
+            fov_radius=self.perception.fov_radius,
+            cop_trail=np.array(self._cop_trail).reshape(-1, 2),
+            footsteps=np.array(self._footsteps).reshape(-1, 2),
+            sole_size=self.robot.sole_size,
+            people=crowd.positions_at(state.time).reshape(-1, 2),
+            people_velocities=crowd.velocities.copy(),
+            person_radius=crowd.radius,
+            zone_centres=centres.reshape(-1, 2),
+            zone_radii=radii.reshape(-1),
+            zone_velocities=zones.velocities.copy(),
+            plan_path=plan_path,
+            reference_velocity=self._v_ref.copy(),
+            ttd=self._last.ttd if self._last is not None else math.inf,
+            collision_count=self._collision_count,
+            controller=str(getattr(self.controller, "name", type(self.controller).__name__)),
+        )
+
+
+def _reward_weights(weights: Mapping[str, float] | None) -> dict[str, float]:
+    """The default weights updated by ``weights``; unknown keys raise with a suggestion."""
+    merged = dict(REWARD_WEIGHTS)
+    if weights is None:
+        return merged
+    if not isinstance(weights, Mapping):
+        raise ConfigError(f"reward_weights must be a dict or None, got {weights!r}")
+    for key, value in weights.items():
+        if key not in REWARD_WEIGHTS:
+            raise unknown_key_error("reward_weights key", str(key), REWARD_WEIGHTS)
+        merged[key] = check_finite(f"reward_weights[{key!r}]", value)
+    return merged
+
+
+def _violation_summary(violations: np.ndarray) -> tuple[float, float, float]:
+    """(first level, sum of the middle levels, last level), log1p-scaled, capped; NaN -> cap."""
+    v = np.asarray(violations, dtype=np.float64).reshape(-1)
+    if v.size == 0:
+        return (0.0, 0.0, 0.0)
+
+    def scale(x: float) -> float:
+        if math.isnan(x):
+            return _VIOLATION_CAP
+        return min(math.log1p(max(x, 0.0)), _VIOLATION_CAP)
+
+    middle = float(np.sum(v[1:-1])) if v.size > 2 else 0.0
+    return (scale(float(v[0])), scale(middle), scale(float(v[-1])) if v.size > 1 else 0.0)
+
+
+def _point_clearance(position: np.ndarray, crowd: Crowd, time: float, robot_radius: float) -> float:
+    """Surface distance [m] from the robot disc at ``position`` to the nearest true person at ``time``."""
+    if len(crowd) == 0:
+        return math.inf
+    gaps = np.linalg.norm(crowd.positions_at(time) - position, axis=1)
+    return float(np.min(gaps) - robot_radius - crowd.radius)
+
+
+def _plain(value: Any) -> float | np.ndarray:
+    """A contact quantity as a float (scalar) or a copied float array (vector)."""
+    array = np.asarray(value, dtype=np.float64)
+    return float(array) if array.ndim == 0 else array.copy()
