@@ -1,0 +1,295 @@
+"""Metrics of the paper's protocol (§VII-B), pure functions over a results table.
+
+Every function takes the DataFrame of :func:`evaluation.harness.evaluate` or
+:func:`evaluation.results.load_results` (columns of :data:`evaluation.results.COLUMNS`) and
+returns a new DataFrame or a small frozen dataclass; nothing is read from or written to disk.
+Percentages are in % (0-100).
+
+* (a) :func:`collision_rate`: % of episodes with a collision, with a 95 % Wilson interval;
+* (b) :func:`collision_time_curve`: cumulative % of *all* episodes collided by time t (Fig. 4);
+* (c) :func:`collision_velocity_curve`: cumulative % of all episodes whose collision had a
+  relative velocity <= v (Fig. 5);
+* :func:`by_condition`: (a) broken down by crowd size and/or perception errors;
+* :func:`mcnemar`: exact McNemar test on the per-scenario collided flags of two policies;
+* :func:`relative_reduction`: relative reduction of the collision count of one policy vs another,
+  with a paired bootstrap interval.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from ttd_gym.errors import ConfigError
+from ttd_gym.validation import check_int
+
+__all__ = [
+    "CONDITION_COLUMNS",
+    "McNemarResult",
+    "Reduction",
+    "wilson_interval",
+    "collision_rate",
+    "collision_time_curve",
+    "collision_velocity_curve",
+    "by_condition",
+    "paired_flags",
+    "mcnemar",
+    "relative_reduction",
+]
+
+CONDITION_COLUMNS: tuple[str, ...] = ("crowd_size", "position_error", "velocity_error")
+
+
+def _check_frame(df: pd.DataFrame, columns: Sequence[str]) -> None:
+    if not isinstance(df, pd.DataFrame):
+        raise ConfigError(f"expected a results DataFrame, got {type(df).__name__}")
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise ConfigError(f"the results table lacks columns {missing}")
+
+
+def _policies(df: pd.DataFrame) -> list[str]:
+    return list(dict.fromkeys(df["policy"]))
+
+
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion, as fractions in [0, 1].
+
+    ``(nan, nan)`` when ``trials == 0``.
+    """
+    successes = check_int("successes", successes, minimum=0)
+    trials = check_int("trials", trials, minimum=0)
+    if successes > trials:
+        raise ConfigError(f"successes ({successes}) must not exceed trials ({trials})")
+    if not 0.0 < confidence < 1.0:
+        raise ConfigError(f"confidence must be in (0, 1), got {confidence!r}")
+    if trials == 0:
+        return (math.nan, math.nan)
+    z = float(stats.norm.ppf(0.5 + confidence / 2.0))
+    p = successes / trials
+    denominator = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denominator
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _rate_row(collided: pd.Series, confidence: float) -> dict[str, float]:
+    n = int(len(collided))
+    k = int(collided.sum())
+    low, high = wilson_interval(k, n, confidence)
+    return {
+        "episodes": n,
+        "collisions": k,
+        "rate": 100.0 * k / n if n else math.nan,
+        "ci_low": 100.0 * low,
+        "ci_high": 100.0 * high,
+    }
+
+
+def collision_rate(df: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
+    """(a) Collision count per policy: episodes, collisions, rate [%] and its Wilson interval [%].
+
+    Indexed by policy (in order of first appearance).
+    """
+    _check_frame(df, ("policy", "collided"))
+    rows = {p: _rate_row(df.loc[df["policy"] == p, "collided"], confidence) for p in _policies(df)}
+    table = pd.DataFrame.from_dict(rows, orient="index")
+    table.index.name = "policy"
+    return table.astype({"episodes": int, "collisions": int}) if len(table) else table
+
+
+def _cumulative(df: pd.DataFrame, column: str, grid: Sequence[float]) -> pd.DataFrame:
+    _check_frame(df, ("policy", "collided", column))
+    grid = np.asarray(grid, dtype=float)
+    if grid.ndim != 1:
+        raise ConfigError(f"the grid of {column} values must be one-dimensional")
+    curves = {}
+    for policy in _policies(df):
+        sub = df[df["policy"] == policy]
+        values = np.sort(sub.loc[sub["collided"], column].to_numpy(dtype=float))
+        counts = np.searchsorted(values, grid, side="right")
+        curves[policy] = 100.0 * counts / len(sub)
+    table = pd.DataFrame(curves, index=pd.Index(grid, name=column))
+    return table
+
+
+def collision_time_curve(df: pd.DataFrame, times: Sequence[float]) -> pd.DataFrame:
+    """(b) % of all episodes of each policy collided at or before each time [s] (paper Fig. 4).
+
+    Index: ``times``; one column per policy.
+    """
+    return _cumulative(df, "collision_time", times)
+
+
+def collision_velocity_curve(df: pd.DataFrame, velocities: Sequence[float]) -> pd.DataFrame:
+    """(c) % of all episodes of each policy collided with relative velocity <= v [m/s] (Fig. 5).
+
+    Index: ``velocities``; one column per policy.
+    """
+    return _cumulative(df, "relative_velocity", velocities)
+
+
+def by_condition(
+    df: pd.DataFrame, by: Sequence[str] = CONDITION_COLUMNS, confidence: float = 0.95
+) -> pd.DataFrame:
+    """Collision rate per policy and condition (the columns ``by``), with Wilson intervals.
+
+    Also the median collision time [s] and median relative collision velocity [m/s] of the
+    collided episodes (nan where none). Indexed by (policy, *by).
+    """
+    if isinstance(by, str):
+        by = (by,)
+    by = tuple(by)
+    _check_frame(df, ("policy", "collided", "collision_time", "relative_velocity", *by))
+    records = []
+    for keys, sub in df.groupby(["policy", *by], sort=True):
+        hit = sub[sub["collided"]]
+        records.append(
+            {
+                **dict(zip(("policy", *by), keys)),
+                **_rate_row(sub["collided"], confidence),
+                "median_collision_time": float(hit["collision_time"].median()) if len(hit) else math.nan,
+                "median_relative_velocity": (
+                    float(hit["relative_velocity"].median()) if len(hit) else math.nan
+                ),
+            }
+        )
+    return pd.DataFrame.from_records(records).set_index(["policy", *by])
+
+
+def paired_flags(df: pd.DataFrame, policy_a: str, policy_b: str) -> pd.DataFrame:
+    """Collided flags of two policies on the scenarios both ran (same preset and scenario id).
+
+    Columns ``a`` and ``b`` (bool), indexed by (preset, scenario).
+    """
+    _check_frame(df, ("policy", "preset", "scenario", "collided"))
+    for p in (policy_a, policy_b):
+        if p not in set(df["policy"]):
+            raise ConfigError(f"policy {p!r} is not in the results (it has {_policies(df)})")
+    if policy_a == policy_b:
+        raise ConfigError("a paired comparison needs two different policies")
+
+    def flags(p: str) -> pd.Series:
+        sub = df[df["policy"] == p]
+        return sub.set_index(["preset", "scenario"])["collided"].astype(bool)
+
+    pairs = pd.concat({"a": flags(policy_a), "b": flags(policy_b)}, axis=1, join="inner")
+    if pairs.empty:
+        raise ConfigError(f"{policy_a!r} and {policy_b!r} share no scenario: nothing to pair")
+    return pairs
+
+
+@dataclass(frozen=True)
+class McNemarResult:
+    """Exact McNemar test of two policies' collided flags on paired scenarios."""
+
+    policy_a: str
+    policy_b: str
+    pairs: int  # scenarios both policies ran
+    both: int  # both collided
+    only_a: int  # a collided, b did not
+    only_b: int  # b collided, a did not
+    neither: int
+    p_value: float  # exact two-sided: binomial test of only_a among the discordant pairs, p = 1/2
+
+    @property
+    def discordant(self) -> int:
+        """Pairs on which exactly one policy collided."""
+        return self.only_a + self.only_b
+
+
+def mcnemar(df: pd.DataFrame, policy_a: str, policy_b: str) -> McNemarResult:
+    """Exact McNemar test: do ``policy_a`` and ``policy_b`` collide equally often, pair by pair?
+
+    Under the null, each discordant pair is equally likely to be (a only) or (b only); the
+    p-value is the two-sided exact binomial test of ``only_a`` out of the discordant pairs at 1/2
+    (1.0 when there is no discordant pair).
+    """
+    pairs = paired_flags(df, policy_a, policy_b)
+    a = pairs["a"].to_numpy()
+    b = pairs["b"].to_numpy()
+    only_a = int(np.sum(a & ~b))
+    only_b = int(np.sum(~a & b))
+    discordant = only_a + only_b
+    p_value = float(stats.binomtest(only_a, discordant, 0.5).pvalue) if discordant else 1.0
+    return McNemarResult(
+        policy_a=policy_a,
+        policy_b=policy_b,
+        pairs=int(len(pairs)),
+        both=int(np.sum(a & b)),
+        only_a=only_a,
+        only_b=only_b,
+        neither=int(np.sum(~a & ~b)),
+        p_value=p_value,
+    )
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """Relative reduction of ``policy_b``'s collision count with respect to ``policy_a``'s."""
+
+    policy_a: str
+    policy_b: str
+    pairs: int
+    collisions_a: int
+    collisions_b: int
+    reduction: float  # [%] 100 (C_a - C_b) / C_a; nan if C_a = 0
+    ci_low: float  # [%] paired percentile-bootstrap interval
+    ci_high: float  # [%]
+    confidence: float
+    n_boot: int
+    undefined_resamples: int  # resamples with C_a = 0, left out of the interval
+
+
+def relative_reduction(
+    df: pd.DataFrame,
+    policy_a: str,
+    policy_b: str,
+    n_boot: int = 10_000,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> Reduction:
+    """How many fewer collisions ``policy_b`` has than ``policy_a``, relative: 100 (C_a - C_b) / C_a.
+
+    Interval: percentile bootstrap over paired scenarios (a scenario's two flags are resampled
+    together). Resampling n pairs with replacement amounts to a multinomial draw of the counts of
+    the four pair types (both, a only, b only, neither), which is how it is computed.
+    """
+    n_boot = check_int("n_boot", n_boot, minimum=1)
+    check_int("seed", seed, minimum=0)
+    if not 0.0 < confidence < 1.0:
+        raise ConfigError(f"confidence must be in (0, 1), got {confidence!r}")
+    test = mcnemar(df, policy_a, policy_b)
+    n = test.pairs
+    c_a = test.both + test.only_a
+    c_b = test.both + test.only_b
+    reduction = 100.0 * (c_a - c_b) / c_a if c_a else math.nan
+    probabilities = np.array([test.both, test.only_a, test.only_b, test.neither], dtype=float) / n
+    draws = np.random.default_rng(seed).multinomial(n, probabilities, size=n_boot)
+    boot_a = draws[:, 0] + draws[:, 1]
+    boot_b = draws[:, 0] + draws[:, 2]
+    defined = boot_a > 0
+    values = 100.0 * (boot_a[defined] - boot_b[defined]) / boot_a[defined]
+    if len(values):
+        alpha = (1.0 - confidence) / 2.0
+        low, high = (float(v) for v in np.quantile(values, [alpha, 1.0 - alpha]))
+    else:
+        low = high = math.nan
+    return Reduction(
+        policy_a=policy_a,
+        policy_b=policy_b,
+        pairs=n,
+        collisions_a=c_a,
+        collisions_b=c_b,
+        reduction=reduction,
+        ci_low=low,
+        ci_high=high,
+        confidence=confidence,
+        n_boot=n_boot,
+        undefined_resamples=int(n_boot - defined.sum()),
+    )
