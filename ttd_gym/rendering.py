@@ -17,6 +17,7 @@ from ttd_gym.robot.gait import DOUBLE_SUPPORT, LEFT
 
 __all__ = ["Scene", "CrowdRenderer"]
 
+_AXES_BOX = (0.06, 0.08, 0.74, 0.84)  # axes position in the figure (left, bottom, width, height)
 _NON_INTERACTIVE = {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}
 
 
@@ -49,7 +50,7 @@ class Scene:
 class CrowdRenderer:
     """Draws :class:`Scene` frames of ``size`` pixels in a window following the robot."""
 
-    def __init__(self, size: tuple[int, int] = (720, 540), behind: float = 4.0, ahead: float = 8.0) -> None:
+    def __init__(self, size: tuple[int, int] = (860, 540), behind: float = 4.0, ahead: float = 8.0) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
@@ -59,7 +60,7 @@ class CrowdRenderer:
         dpi = 100
         self._figure = Figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
         self._canvas = FigureCanvasAgg(self._figure)
-        self._axes = self._figure.add_axes((0.07, 0.08, 0.9, 0.84))
+        self._axes = self._figure.add_axes(_AXES_BOX)
         self._window: object | None = None
 
     def draw(self, scene: Scene) -> np.ndarray:
@@ -70,7 +71,7 @@ class CrowdRenderer:
         ax.clear()
         cx, cy = float(scene.com[0]), float(scene.com[1])
         width = self.behind + self.ahead
-        height = width * self.size[1] / self.size[0] * 0.84 / 0.9
+        height = width * self.size[1] * _AXES_BOX[3] / (self.size[0] * _AXES_BOX[2])
         ax.set_xlim(cx - self.behind, cx + self.ahead)
         ax.set_ylim(cy - height / 2.0, cy + height / 2.0)
         ax.set_aspect("equal", adjustable="box")
@@ -124,7 +125,7 @@ class CrowdRenderer:
             f"collisions = {scene.collision_count}",
             fontsize=10,
         )
-        ax.legend(loc="upper left", fontsize=7, framealpha=0.85, ncol=2)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9)
         self._canvas.draw()
         rgba = np.asarray(self._canvas.buffer_rgba())
         return np.array(rgba[..., :3], dtype=np.uint8)
