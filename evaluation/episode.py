@@ -18,7 +18,7 @@ import difflib
 import math
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -122,13 +122,17 @@ def run_episode(
     *,
     controller: str | None = None,
     name: str | None = None,
+    frame_sink: Callable[[np.ndarray], Any] | None = None,
 ) -> dict[str, Any]:
     """Run ``policy_spec`` on ``scenario`` until the first collision or the time limit.
 
     Returns one row with the columns of :data:`evaluation.results.COLUMNS`. ``env_kwargs`` are
     extra keyword arguments of the environment (e.g. ``max_time``); ``name`` overrides the
-    policy's recorded name. The TTD statistics cap every step's TTD (``inf`` included) at the MPC
-    horizon ``N T`` of the preset, the longest TTD a plan can certify.
+    policy's recorded name; ``frame_sink``, if given, receives the ``rgb_array`` frame after the
+    reset and after every step. The TTD statistics cap every step's TTD (``inf`` included) at the MPC
+    horizon ``N T`` of the preset, the longest TTD a plan can certify. ``duration`` ends at the
+    first contact (``collision_time``) or at the last step; ``distance_walked`` is the CoM path
+    sampled every step (up to the end of the step in which the contact happened).
     """
     import gymnasium
 
@@ -145,8 +149,6 @@ def run_episode(
                 f"env_kwargs must not set {reserved!r}: the harness sets it from the policy, the "
                 "preset argument and the scenario"
             )
-    horizon = _horizon_time(preset)
-
     start = time.perf_counter()
     env = gymnasium.make(
         ENV_ID,
@@ -156,12 +158,16 @@ def run_episode(
         position_error=scenario.position_error,
         velocity_error=scenario.velocity_error,
         **kwargs,
+        **({"render_mode": "rgb_array"} if frame_sink is not None else {}),
     )
     try:
+        horizon = float(getattr(env.unwrapped, "horizon_time", _horizon_time(preset)))
         reset = getattr(policy, "reset", None)
         if callable(reset):
             reset(seed=scenario.seed)
         obs, info = env.reset(seed=scenario.seed)
+        if frame_sink is not None:
+            frame_sink(env.render())
         t0 = float(info.get("time", 0.0))
         previous = np.asarray(info["com"], dtype=float) if "com" in info else None
         distance = 0.0
@@ -179,6 +185,8 @@ def run_episode(
             episode_start = np.zeros((1,), dtype=bool)
             obs, _reward, terminated, truncated, info = env.step(action)
             steps += 1
+            if frame_sink is not None:
+                frame_sink(env.render())
             com = np.asarray(info["com"], dtype=float)
             if previous is not None:
                 distance += float(np.linalg.norm(com - previous))
@@ -193,7 +201,8 @@ def run_episode(
     finally:
         env.close()
     collided = bool(info.get("collision", False))
-    duration = float(info["time"]) - t0
+    # The episode stops at the first contact; without one, at the end of the last step.
+    duration = (float(info["collision_time"]) if collided else float(info["time"])) - t0
     nan = math.nan
     ttd_array = np.asarray(ttds, dtype=float)
     return {

@@ -1,0 +1,290 @@
+"""The ``ttd-gym`` command line.
+
+Subcommands::
+
+    ttd-gym evaluate [--policy P ...] [--preset fine|paper] [--crowds-per-condition K] [--seed S]
+                     [--executor local|ray|serial] [--workers W] [--out DIR]
+    ttd-gym report DIR
+    ttd-gym render [--policy P] [--seed S] [--crowd-size Z] ... --out FILE.gif|FILE.mp4
+
+Other packages add subcommands without editing this file's logic: either call
+:func:`register_subcommand` at import time, or add a lazy ``"module:builder"`` entry to
+:data:`LAZY_SUBCOMMANDS` (imported only when that subcommand is invoked, so that e.g. ``train``
+can import torch without slowing down the others). A builder receives its ``argparse`` subparser,
+adds its arguments and returns the handler ``handler(args) -> exit code``.
+
+Bad arguments exit with status 2 and a one-line message (no traceback); an interrupted
+``evaluate`` exits with 130 and resumes when the same command is run again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from ttd_gym.errors import ConfigError, TTDGymError
+
+__all__ = [
+    "DEFAULT_CROWDS_PER_CONDITION",
+    "DEFAULT_OUT",
+    "LAZY_SUBCOMMANDS",
+    "SUBCOMMANDS",
+    "main",
+    "register_subcommand",
+]
+
+#: Crowds per condition of a bare ``ttd-gym evaluate``: 36 conditions x 2 = 72 scenarios per
+#: policy, about a minute for both baselines on 2 cores (see docs/evaluation.md).
+DEFAULT_CROWDS_PER_CONDITION = 2
+DEFAULT_OUT = "ttd-gym-results"
+DEFAULT_POLICIES = ("mpc_ps", "mpc_ttd")
+
+Handler = Callable[[argparse.Namespace], int]
+Builder = Callable[[argparse.ArgumentParser], Handler]
+
+#: name -> (one-line help, builder) of the subcommands defined in-process.
+SUBCOMMANDS: dict[str, tuple[str, Builder]] = {}
+#: name -> (one-line help, "module:builder") of subcommands imported only when invoked.
+LAZY_SUBCOMMANDS: dict[str, tuple[str, str]] = {}
+
+
+def register_subcommand(name: str, help: str, builder: Builder | str) -> None:
+    """Add the subcommand ``name``; ``builder`` is a callable or a lazy ``"module:callable"``."""
+    if not isinstance(name, str) or not name or name.startswith("-"):
+        raise ConfigError(f"subcommand name must be a word, got {name!r}")
+    if isinstance(builder, str):
+        if builder.count(":") != 1:
+            raise ConfigError(f"lazy builder must look like 'module:callable', got {builder!r}")
+        LAZY_SUBCOMMANDS[name] = (help, builder)
+        SUBCOMMANDS.pop(name, None)
+    elif callable(builder):
+        SUBCOMMANDS[name] = (help, builder)
+        LAZY_SUBCOMMANDS.pop(name, None)
+    else:
+        raise ConfigError(f"builder must be callable or 'module:callable', got {builder!r}")
+
+
+def _load(entry_point: str) -> Builder:
+    module, _, attribute = entry_point.partition(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+# --- evaluate ------------------------------------------------------------------------------------
+
+
+def _floats(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+
+
+def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
+    parser.add_argument(
+        "--policy",
+        action="append",
+        help=f"baseline name, saved model (.zip or directory); repeatable (default: {' '.join(DEFAULT_POLICIES)})",
+    )
+    parser.add_argument("--preset", default="fine", help="discretisation preset: fine (default) or paper")
+    parser.add_argument(
+        "--crowds-per-condition",
+        "-k",
+        type=int,
+        default=DEFAULT_CROWDS_PER_CONDITION,
+        metavar="K",
+        help=f"crowds per grid condition (paper: 100; default {DEFAULT_CROWDS_PER_CONDITION})",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the scenario grid (default 0)")
+    parser.add_argument("--crowd-size", type=int, action="append", help="crowd sizes (default 8 16 24 32)")
+    parser.add_argument("--position-error", type=_floats, action="append", help="[m] (default 0 0.15 0.30)")
+    parser.add_argument("--velocity-error", type=_floats, action="append", help="[m/s] (default 0 0.05 0.10)")
+    parser.add_argument("--max-time", type=_floats, default=None, help="episode length [s] (default 20)")
+    parser.add_argument("--executor", default="local", help="local (default), ray or serial")
+    parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default ./{DEFAULT_OUT})")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return _evaluate
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import ttd_gym
+    from ttd_gym.validation import check_choice
+
+    from evaluation import scenarios as grid_module
+    from evaluation.harness import evaluate
+    from evaluation.metrics import collision_rate
+    from evaluation.report import write_report
+
+    preset = check_choice("--preset", args.preset, ttd_gym.preset_names())
+    if args.crowds_per_condition < 1:
+        raise ConfigError(f"--crowds-per-condition must be >= 1, got {args.crowds_per_condition}")
+    if args.seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {args.seed}")
+    scenarios = grid_module.paper_grid(
+        args.crowds_per_condition,
+        base_seed=args.seed,
+        crowd_sizes=args.crowd_size or grid_module.PAPER_CROWD_SIZES,
+        position_errors=args.position_error or grid_module.PAPER_POSITION_ERRORS,
+        velocity_errors=args.velocity_error or grid_module.PAPER_VELOCITY_ERRORS,
+    )
+    env_kwargs = {} if args.max_time is None else {"max_time": args.max_time}
+    policies = args.policy or list(DEFAULT_POLICIES)
+    out = Path(args.out)
+    print(
+        f"ttd-gym evaluate: {len(policies)} policies x {len(scenarios)} scenarios "
+        f"(K = {args.crowds_per_condition}, preset {preset}) -> {out}",
+        file=sys.stderr,
+    )
+    try:
+        table = evaluate(
+            policies,
+            scenarios,
+            preset=preset,
+            out=out,
+            executor=args.executor,
+            workers=args.workers,
+            progress=not args.no_progress,
+            env_kwargs=env_kwargs,
+            metadata={
+                "crowds_per_condition": args.crowds_per_condition,
+                "base_seed": args.seed,
+            },
+        )
+    finally:
+        if (out / "episodes.csv").exists():
+            write_report(out)
+    print(collision_rate(table).to_string(float_format=lambda v: f"{v:.2f}"))
+    print(f"report: {out / 'report.md'}")
+    return 0
+
+
+# --- report --------------------------------------------------------------------------------------
+
+
+def _build_report(parser: argparse.ArgumentParser) -> Handler:
+    parser.add_argument("directory", help="an evaluation directory (with episodes.csv)")
+    return _report
+
+
+def _report(args: argparse.Namespace) -> int:
+    from evaluation.report import write_report
+
+    print(write_report(args.directory))
+    return 0
+
+
+# --- render --------------------------------------------------------------------------------------
+
+
+def _build_render(parser: argparse.ArgumentParser) -> Handler:
+    parser.add_argument("--policy", default="mpc_ttd", help="baseline name or saved model (default mpc_ttd)")
+    parser.add_argument("--seed", type=int, default=0, help="env.reset seed (default 0)")
+    parser.add_argument("--crowd-size", type=int, default=16, help="number of people (default 16)")
+    parser.add_argument("--position-error", type=_floats, default=0.0, help="[m] (default 0)")
+    parser.add_argument("--velocity-error", type=_floats, default=0.0, help="[m/s] (default 0)")
+    parser.add_argument("--preset", default="fine", help="fine (default) or paper")
+    parser.add_argument("--max-time", type=_floats, default=None, help="episode length [s] (default 20)")
+    parser.add_argument("--fps", type=_floats, default=None, help="frames per second (default: real time)")
+    parser.add_argument("--out", required=True, help="output file, .gif or .mp4")
+    return _render
+
+
+def _render(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    import ttd_gym
+    from ttd_gym.validation import check_choice
+
+    from evaluation.episode import run_episode
+    from evaluation.scenarios import Scenario
+
+    preset = check_choice("--preset", args.preset, ttd_gym.preset_names())
+    out = Path(args.out)
+    suffix = out.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ConfigError(f"--out must end in .gif or .mp4, got {args.out!r}")
+    if suffix == ".mp4":
+        try:
+            importlib.import_module("imageio_ffmpeg")
+        except ImportError:
+            raise ConfigError("writing .mp4 needs imageio-ffmpeg (pip install imageio-ffmpeg); or use .gif") from None
+    if args.seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {args.seed}")
+    scenario = Scenario(args.crowd_size, args.position_error, args.velocity_error, 0, args.seed)
+    frames: list[np.ndarray] = []
+    env_kwargs = {} if args.max_time is None else {"max_time": args.max_time}
+    row = run_episode(args.policy, scenario, preset, env_kwargs, frame_sink=frames.append)
+    fps = args.fps if args.fps is not None else 1.0 / ttd_gym.preset(preset).period
+    if fps <= 0:
+        raise ConfigError(f"--fps must be > 0, got {args.fps}")
+    import imageio.v3 as iio
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stack = np.stack(frames)
+    if suffix == ".gif":
+        iio.imwrite(out, stack, duration=1000.0 / fps, loop=0)
+    else:
+        iio.imwrite(out, stack, fps=fps)
+    outcome = (
+        f"collision at {row['collision_time']:.2f} s, {row['relative_velocity']:.2f} m/s"
+        if row["collided"]
+        else f"no collision in {row['duration']:.1f} s"
+    )
+    print(f"{out}: {len(frames)} frames; {row['policy']}: {outcome}")
+    return 0
+
+
+register_subcommand("evaluate", "run policies on the scenario grid, write results and a report", _build_evaluate)
+register_subcommand("report", "re-draw report.md and its figures from saved results", _build_report)
+register_subcommand("render", "draw one episode to a GIF or MP4", _build_render)
+
+
+# --- entry point ---------------------------------------------------------------------------------
+
+
+def _selected(argv: Sequence[str]) -> str | None:
+    for token in argv:
+        if not token.startswith("-"):
+            return token
+    return None
+
+
+def build_parser(selected: str | None = None) -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
+    """The parser with every subcommand; lazy ones are built only if ``selected``."""
+    parser = argparse.ArgumentParser(
+        prog="ttd-gym", description="Time to Danger vs Passive Safety: evaluation command line."
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    handlers: dict[str, Handler] = {}
+    for name, (text, builder) in SUBCOMMANDS.items():
+        handlers[name] = builder(sub.add_parser(name, help=text, description=text))
+    for name, (text, entry_point) in LAZY_SUBCOMMANDS.items():
+        subparser = sub.add_parser(name, help=text, description=text)
+        if name == selected:
+            handlers[name] = _load(entry_point)(subparser)
+    return parser, handlers
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser, handlers = build_parser(_selected(argv))
+        args = parser.parse_args(argv)
+        return int(handlers[args.command](args) or 0)
+    except ConfigError as error:
+        print(f"ttd-gym: error: {error}", file=sys.stderr)
+        return 2
+    except TTDGymError as error:
+        print(f"ttd-gym: error: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("ttd-gym: interrupted; finished episodes are saved, rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,200 @@
+"""``report.md`` of an evaluation directory, from its saved results only.
+
+:func:`write_report` reads ``episodes.csv`` and ``run.json``, draws the figures into
+``figures/`` and writes ``report.md``: the run's metadata, the collision rates, breakdowns by
+condition, the paired tests, and the paper's four findings with their verdicts
+(:mod:`evaluation.findings`). With several presets in one file, each gets its own section.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from evaluation.findings import paper_findings
+from evaluation.metrics import by_condition, collision_rate, mcnemar, relative_reduction
+from evaluation.plots import plot_all
+from evaluation.results import load_results
+
+__all__ = ["write_report", "markdown_table"]
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "–"
+        return f"{value:.3g}" if abs(value) < 1e-2 and value != 0 else f"{value:.2f}"
+    return str(value)
+
+
+def markdown_table(frame: pd.DataFrame, index: bool = True) -> str:
+    """A GitHub-flavoured Markdown table of ``frame`` (floats with 2 decimals)."""
+    frame = frame.reset_index() if index else frame
+    header = "| " + " | ".join(str(c) for c in frame.columns) + " |"
+    rule = "|" + "|".join("---" for _ in frame.columns) + "|"
+    rows = ["| " + " | ".join(_cell(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join([header, rule, *rows])
+
+
+def _metadata(out: Path, df: pd.DataFrame) -> list[str]:
+    path = out / "run.json"
+    run: dict[str, Any] = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+    lines = ["## Run", ""]
+    if not run:
+        lines.append("No `run.json`: the results were not written by `evaluation.evaluate`.")
+    commit = run.get("commit")
+    if commit:
+        lines.append(f"- commit: `{commit}`" + (" (with uncommitted changes)" if run.get("dirty") else ""))
+    if run:
+        sessions = run.get("sessions", [])
+        lines.append(
+            f"- wall time: {float(run.get('elapsed_s', 0.0)):.1f} s over {len(sessions)} session(s); "
+            f"status of the last: {run.get('status', '?')}"
+        )
+        lines.append(f"- executor: {run.get('executor')} with {run.get('workers')} worker(s)")
+        grid = ", ".join(
+            f"{k} = {run[k]}" for k in ("crowds_per_condition", "base_seed") if k in run
+        )
+        lines.append(
+            f"- last session: preset {run.get('preset')}, {run.get('n_scenarios')} scenarios x "
+            f"{len(run.get('policies', []))} policies" + (f" ({grid})" if grid else "")
+        )
+        if run.get("env_kwargs"):
+            lines.append(f"- environment arguments: `{run['env_kwargs']}`")
+    counts = df.groupby(["preset", "policy"]).size()
+    lines.append(
+        "- episodes in `episodes.csv`: "
+        + ", ".join(f"{n} ({preset}, {policy})" for (preset, policy), n in counts.items())
+    )
+    wall = df["wall_time"].to_numpy(dtype=float)
+    steps = df["episode_length"].to_numpy(dtype=float)
+    if len(df) and wall.sum() > 0:
+        lines.append(
+            f"- simulation cost: {wall.mean():.2f} s per episode, "
+            f"{1000 * wall.sum() / max(steps.sum(), 1):.1f} ms per step (one process)"
+        )
+    lines.append("")
+    return lines
+
+
+def _paired(df: pd.DataFrame, policies: Sequence[str]) -> list[str]:
+    lines = ["### Paired comparisons", ""]
+    records = []
+    for a, b in itertools.combinations(policies, 2):
+        try:
+            test = mcnemar(df, a, b)
+            red = relative_reduction(df, a, b)
+        except ValueError as error:
+            lines.append(f"- {a} vs {b}: {error}")
+            continue
+        records.append(
+            {
+                "A": a,
+                "B": b,
+                "pairs": test.pairs,
+                "collisions A": red.collisions_a,
+                "collisions B": red.collisions_b,
+                "only A": test.only_a,
+                "only B": test.only_b,
+                "McNemar p": test.p_value,
+                "reduction B vs A [%]": red.reduction,
+                "95 % CI [%]": f"{_cell(red.ci_low)} to {_cell(red.ci_high)}",
+            }
+        )
+    if records:
+        lines.append(markdown_table(pd.DataFrame.from_records(records), index=False))
+        lines += [
+            "",
+            "McNemar: exact two-sided binomial test on the discordant pairs. Reduction: "
+            "100 (C_A − C_B) / C_A, interval from a paired bootstrap (10 000 resamples, seed 0).",
+        ]
+    lines.append("")
+    return lines
+
+
+def _findings(df: pd.DataFrame) -> list[str]:
+    lines = ["### The paper's findings", ""]
+    for finding in paper_findings(df):
+        lines.append(f"{finding.number}. **{finding.verdict}** — {finding.claim}  ")
+        lines.append(f"   {finding.explanation}.")
+    n = int(df.groupby("policy").size().min())
+    lines += [
+        "",
+        "Criteria: see `evaluation/findings.py` and docs/evaluation.md. The paper ran 3600 crowds "
+        f"per strategy; this section rests on {n} per policy"
+        + (", too few for the paper's effect sizes to be resolved: read the verdicts as provisional." if n < 1000 else "."),
+        "",
+    ]
+    return lines
+
+
+def _preset_section(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
+    policies = list(dict.fromkeys(df["policy"]))
+    figures = plot_all(df, out / "figures", prefix=f"{preset}_")
+    rel = {name: os.path.relpath(path, out) for name, path in figures.items()}
+    summary = (
+        df.groupby("policy", sort=False)[
+            ["fallbacks", "solver_failures", "mean_speed", "min_distance", "mean_ttd", "episode_length"]
+        ]
+        .mean()
+        .rename(columns=lambda c: f"mean {c}")
+    )
+    lines = [
+        f"## Preset `{preset}`",
+        "",
+        "### Collision count",
+        "",
+        markdown_table(collision_rate(df).rename(columns={"rate": "rate [%]", "ci_low": "95 % low", "ci_high": "95 % high"})),
+        "",
+        "Rates are % of all episodes; the interval is the 95 % Wilson score interval.",
+        "",
+        f"![collision time]({rel['collision_time']})",
+        "",
+        f"![collision velocity]({rel['collision_velocity']})",
+        "",
+        "### By condition",
+        "",
+        markdown_table(by_condition(df, by=("crowd_size",))),
+        "",
+        markdown_table(by_condition(df, by=("position_error", "velocity_error"))),
+        "",
+        f"![rate by crowd size]({rel['rate_by_crowd_size']})",
+        "",
+        f"![rate by error]({rel['rate_by_error']})",
+        "",
+        "### Episode statistics",
+        "",
+        markdown_table(summary),
+        "",
+        "TTD statistics cap each step's TTD at the MPC horizon N T; min_distance < 0 is the "
+        "penetration reached by the end of the colliding step.",
+        "",
+    ]
+    if len(policies) > 1:
+        lines += _paired(df, policies)
+    lines += _findings(df)
+    return lines
+
+
+def write_report(out_dir: str | os.PathLike) -> Path:
+    """Draw the figures and write ``out_dir/report.md`` from ``out_dir/episodes.csv``; its path."""
+    out = Path(out_dir)
+    df = load_results(out)
+    lines = ["# ttd-gym evaluation report", ""]
+    lines += _metadata(out, df)
+    if df.empty:
+        lines.append("No episode recorded yet.")
+    for preset in sorted(set(df["preset"])):
+        lines += _preset_section(out, df[df["preset"] == preset], preset)
+    path = out / "report.md"
+    path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
+    return path
