@@ -509,3 +509,21 @@ def test_record_video(tmp_path) -> None:
         done = any(env.step(np.zeros(2, np.float32))[2:4])
     env.close()
     assert list(tmp_path.glob("*.mp4"))
+
+
+def test_plan_path_of_exhausted_or_empty_plans() -> None:
+    from ttd_gym.envs.crowd_walk import _plan_path
+    from ttd_gym.robot.gait import Support
+    from ttd_gym.robot.plan import Plan
+
+    com = np.zeros((1, 3, 2))
+    com[0, 0] = (1.0, 2.0)
+    empty = Plan(0.0, 0.1, Support(0, np.array([-1])), com, np.zeros((1, 2)), np.zeros((0, 2)), 3.47)
+    np.testing.assert_array_equal(_plan_path(empty, 0.0), [[1.0, 2.0]])
+    com = np.zeros((3, 3, 2))
+    com[:, 0, 0] = (0.0, 0.1, 0.2)
+    plan = Plan(0.0, 0.1, Support(0, np.array([-1, -1, -1])), com, com[:, 0, :], np.zeros((0, 2)), 3.47)
+    path = _plan_path(plan, 0.05)
+    np.testing.assert_array_equal(path[0], plan.trajectory().position(np.array(0.05)))  # from now on
+    np.testing.assert_array_equal(path[-1], plan.trajectory().position(np.array(0.2)))
+    np.testing.assert_array_equal(_plan_path(plan, 0.5), [[0.2, 0.0]])  # exhausted: its last CoM state

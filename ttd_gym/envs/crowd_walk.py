@@ -25,6 +25,7 @@ from ttd_gym.errors import ConfigError, SimulationError
 from ttd_gym.geometry import clearance, first_contact
 from ttd_gym.perception import perceive
 from ttd_gym.robot.gait import DOUBLE_SUPPORT, LEFT
+from ttd_gym.robot.plan import Plan
 from ttd_gym.robot.plant import Plant, RobotState
 from ttd_gym.validation import (
     check_choice,
@@ -574,8 +575,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         state, crowd, zones = self._require_reset()
         plan_path = None
         if self._last is not None:
-            trajectory = self._last.plan.trajectory()
-            plan_path = trajectory.position(np.linspace(trajectory.start, trajectory.end, 60))
+            plan_path = _plan_path(self._last.plan, state.time)
         centres, radii = zones.at(state.time)
         return scene_type(
             time=float(state.time),
@@ -628,6 +628,14 @@ def _violation_summary(violations: np.ndarray) -> tuple[float, float, float]:
 
     middle = float(np.sum(v[1:-1])) if v.size > 2 else 0.0
     return (scale(float(v[0])), scale(middle), scale(float(v[-1])) if v.size > 1 else 0.0)
+
+
+def _plan_path(plan: Plan, now: float, samples: int = 60) -> np.ndarray:
+    """The plan's CoM path (S, 2) from ``now`` to its end (its last CoM once it is exhausted)."""
+    if plan.horizon == 0 or plan.times[-1] <= now:
+        return plan.com[-1:, 0, :].copy()
+    trajectory = plan.trajectory()
+    return trajectory.position(np.linspace(max(trajectory.start, now), trajectory.end, samples))
 
 
 def _point_clearance(position: np.ndarray, crowd: Crowd, time: float, robot_radius: float) -> float:
