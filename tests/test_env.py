@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from gymnasium.utils import seeding
 
-import ttd_gym
+import ttd_gym  # noqa: F401  (registers the environment)
 from ttd_gym.config import CrowdConfig, PerceptionConfig, RobotConfig, preset
 from ttd_gym.control import make_controller
 from ttd_gym.crowd import Crowd, generate_crowd
@@ -120,9 +120,9 @@ def test_spaces_and_layout() -> None:
 
 def _assert_same_rollouts(a: list, b: list) -> None:
     assert len(a) == len(b)
-    for ra, rb in zip(a, b):
+    for ra, rb in zip(a, b, strict=True):
         assert len(ra) == len(rb)
-        for xa, xb in zip(ra, rb):
+        for xa, xb in zip(ra, rb, strict=True):
             np.testing.assert_equal(xa, xb)  # dicts recursively; NaN == NaN; WallTime == WallTime
 
 
@@ -159,7 +159,7 @@ def test_env_pickles_mid_episode_and_continues_identically() -> None:
     actions = np.random.default_rng(0).uniform(-1, 1, size=(20, 2)).astype(np.float32)
     for a in actions:
         ra, rb = env.step(a), clone.step(a)
-        for xa, xb in zip(ra, rb):
+        for xa, xb in zip(ra, rb, strict=True):
             np.testing.assert_equal(xa, xb)
         if ra[2] or ra[3]:
             break

@@ -83,17 +83,17 @@ class CrowdRenderer:
         ax.add_patch(Circle((cx, cy), scene.fov_radius, facecolor="#e8f1fb", edgecolor="#6a9fd4",
                             linestyle="--", linewidth=1.0, zorder=1, label="field of view"))
         # Danger zones (estimated, now) and their estimated velocities.
-        for k, (centre, radius) in enumerate(zip(scene.zone_centres, scene.zone_radii)):
+        for k, (centre, radius) in enumerate(zip(scene.zone_centres, scene.zone_radii, strict=True)):
             ax.add_patch(Circle(tuple(centre), float(radius), facecolor="#f4a3a3", edgecolor="#c0392b",
                                 alpha=0.45, linewidth=1.0, zorder=2, label="danger zone" if k == 0 else None))
             v = scene.zone_velocities[k]
             ax.arrow(centre[0], centre[1], v[0], v[1], width=0.02, head_width=0.12, color="#c0392b",
                      length_includes_head=True, zorder=5)
         # True people.
-        for k, (p, v) in enumerate(zip(scene.people, scene.people_velocities)):
+        for k, (p, v) in enumerate(zip(scene.people, scene.people_velocities, strict=True)):
             ax.add_patch(Circle(tuple(p), scene.person_radius, facecolor="none", edgecolor="0.25",
                                 linewidth=1.3, zorder=4, label="person (true)" if k == 0 else None))
-            ax.plot([p[0]], [p[1]], marker=".", color="0.25", markersize=3, zorder=4)
+            ax.plot([p[0], p[0] + v[0]], [p[1], p[1] + v[1]], color="0.45", linewidth=0.8, zorder=4)
         # Footsteps so far and the current feet.
         sx, sy = scene.sole_size
         for k, f in enumerate(scene.footsteps):
