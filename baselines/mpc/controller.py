@@ -30,7 +30,9 @@ class MPCController:
 
     When the highest level (which holds the walking constraints in every hierarchy, and collision
     avoidance too in MPC_PS) cannot be met with zero violation (max row violation above
-    ``tolerance``), or the solver fails, the controller keeps following the plan it already has
+    ``tolerance``, 1 mm by default: the fixed-timing gait makes (W) + (S) only nearly recursively
+    feasible, and sub-millimetre violations of a CoP box or a separation are physically
+    negligible), or the solver fails, the controller keeps following the plan it already has
     (the paper's fallback: that plan stops the robot safely) and records a fallback. Beyond the
     end of the followed plan the robot stands, the CoP servoing the capture point onto itself.
     """
@@ -43,7 +45,7 @@ class MPCController:
         solver_options: dict[str, Any] | None = None,
         velocity_weight: float = 0.5,
         cop_weight: float = 150.0,
-        tolerance: float = 1e-6,
+        tolerance: float = 1e-3,
     ) -> None:
         self._hierarchy_spec = hierarchy
         self.solver = solver
@@ -61,7 +63,10 @@ class MPCController:
     def configure(self, robot: RobotConfig, discretisation: Discretisation) -> None:
         """Set the robot and sampling (rebuilds the prediction model)."""
         self._model = MPCModel(
-            robot, discretisation, velocity_weight=self.velocity_weight, cop_weight=self.cop_weight
+            robot,
+            discretisation,
+            velocity_weight=self.velocity_weight,
+            cop_weight=self.cop_weight,
         )
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)

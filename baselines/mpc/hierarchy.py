@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 from ttd_gym.errors import ConfigError
 
-__all__ = ["Hierarchy", "passive_safety", "time_to_danger", "HIERARCHIES"]
+__all__ = ["Hierarchy", "passive_safety", "passive_safety_rest", "time_to_danger", "HIERARCHIES"]
 
-_BASE_BLOCKS = ("walking", "stop", "objectives", "collision")
+_BASE_BLOCKS = ("walking", "stop", "rest", "objectives", "collision")
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class Hierarchy:
                 else:
                     raise ConfigError(
                         f"hierarchy {self.name!r} level {i}: unknown block {block!r} "
-                        f"(known: walking, stop, objectives, collision, collision@k)"
+                        f"(known: walking, stop, rest, objectives, collision, collision@k)"
                     )
             for name in names:
                 if name in seen:
@@ -74,6 +74,19 @@ def passive_safety(horizon: int) -> Hierarchy:
     return Hierarchy("mpc_ps", (("walking", "collision", "stop"), ("objectives",)))
 
 
+def passive_safety_rest(horizon: int) -> Hierarchy:
+    """Hierarchy 1 with ``c_dot_N = 0`` ("rest") as a level of its own before the objectives.
+
+    (S) alone, ``xi_dot_N = 0``, leaves a LIPM's CoM moving towards its capture point at ``t_N``:
+    a robot that follows its last passively safe plan to its end can be touched then while its CoM
+    still moves (0.21 m/s in the ``fine`` head-on test case). This variant picks, among the passively
+    safe plans, one at rest at its end when one exists (0.065 m/s in that case), at a cost in
+    tracking: 0.465 m/s instead of 0.51 m/s in free walking (``fine``), since every plan must then
+    come to a full stop within 1.6 s.
+    """
+    return Hierarchy("mpc_ps_rest", (("walking", "collision", "stop"), ("rest",), ("objectives",)))
+
+
 def time_to_danger(horizon: int) -> Hierarchy:
     """Hierarchy 2 (MPC_TTD): (W) + (S); then (C) at t_{i+1}, ..., t_{i+N}; then objectives."""
     collisions = tuple((f"collision@{k}",) for k in range(1, horizon + 1))
@@ -83,4 +96,5 @@ def time_to_danger(horizon: int) -> Hierarchy:
 HIERARCHIES: dict[str, Callable[[int], Hierarchy]] = {
     "mpc_ps": passive_safety,
     "mpc_ttd": time_to_danger,
+    "mpc_ps_rest": passive_safety_rest,
 }

@@ -14,6 +14,11 @@ stop condition ``d_N = 0`` (capture point on the CoP at ``t_N``, i.e. ``xi_dot =
 ``exp(w T)`` ever appears, so the ``paper`` preset (``exp(w N T) ~ 1e24``) is as well posed as
 ``fine``. Then ``c = p + (d + e) / 2``, ``c_dot = w (d - e) / 2`` and ``c_ddot = w^2 (c - p)``. The
 predicted CoM is exact whenever (S) holds, which level 1 of both hierarchies imposes.
+
+Block ``"stop"`` is the paper's (S), ``xi_dot_N = 0`` (0-step capturable: the capture point rests
+on the CoP, the CoM still converging to it). Block ``"rest"`` is ``c_dot_N = 0``: with (S) the
+robot is then at rest at ``t_N`` (``c = xi = p``), what passive safety's "at rest when a collision
+is inevitable" (paper eq. 18) asks of a LIPM; the hierarchy ``passive_safety_rest`` minimises it just below its first level.
 """
 
 from __future__ import annotations
@@ -169,6 +174,7 @@ class MPCModel:
         """All blocks of the MPC at this instant.
 
         Names: ``"walking"`` (W: CoP in support, CoM in its box, step region), ``"stop"`` (S),
+        ``"rest"`` (``c_dot_N = 0``),
         ``"collision@k"`` for ``k = 1..N`` (C at instant k, one row per perceived person) and
         ``"objectives"`` (O_s and O_r, weighted). ``predicted_com`` (N+1, 2) gives the normals of
         the linearised collision constraints (the previous plan shifted by one interval).
@@ -243,6 +249,14 @@ class MPCModel:
             stop_A[a, layout.cop(a)] = self.stop_row[1:]
             stop_b[a] = (xi0 - p0) - self.stop_row[0] * p0
         blocks["stop"] = Block(stop_A, stop_b, stop_b.copy())
+        # "rest": c_dot_N = 0; with (S) the robot is then at rest at t_N (c = xi = p)
+        rest_A = np.zeros((2, n))
+        rest_b = np.zeros(2)
+        for a in (0, 1):
+            vm, vc = maps[a]["v"]
+            rest_A[a] = vm[N]
+            rest_b[a] = -vc[N]
+        blocks["rest"] = Block(rest_A, rest_b, rest_b.copy())
 
         # (C) linearised collision avoidance, one block per instant
         P = len(zones)

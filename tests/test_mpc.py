@@ -1,0 +1,242 @@
+"""MPC_PS and MPC_TTD: free walking, the support/CoM/step regions, passive safety, TTD ordering."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import baselines
+from baselines.mpc.model import MPCModel, _hull_of_boxes
+from baselines.strategies import mpc_ps, mpc_ttd
+from mpc_helpers import closed_loop
+from ttd_gym.config import RobotConfig, preset
+from ttd_gym.crowd import Crowd
+from ttd_gym.errors import ConfigError
+from ttd_gym.perception import perceive
+from ttd_gym.config import PerceptionConfig
+from ttd_gym.robot.gait import Gait
+from ttd_gym.robot.plant import Plant, RobotState
+from ttd_gym.zones import DangerZones
+
+ROBOT = RobotConfig()
+
+
+def _check_regions(run, preset_name, tol=1e-6):
+    """At every 10 ms of the real motion: CoP in the active support, CoM in its box; steps in S."""
+    disc = preset(preset_name)
+    gait = Gait(disc)
+    hcop = np.array(ROBOT.cop_half_size)
+    hcom = np.array(ROBOT.com_half_size)
+    for before, after, interval in zip(run.states[:-1], run.states[1:], run.intervals):
+        g = before.phase
+        advanced = after.phase == g + 1
+        t = np.linspace(interval.start, interval.end, int(round(disc.period / 0.01)) + 1)
+        cop = interval.cop(t)
+        com = interval.position(t)
+        j = int(gait.foot_index(g))
+        if j < 0:
+            normals, offsets = _hull_of_boxes(before.feet, ROBOT.cop_half_size)
+            assert np.all(cop @ normals.T <= offsets + tol)
+            centre = before.feet.mean(axis=0)
+            # the next instant may already be on the first stance foot (inside the hull)
+        elif advanced and gait.is_transfer(g):
+            feet = np.array([before.feet[gait.side(j)], after.feet[gait.side(j + 1)]])
+            normals, offsets = _hull_of_boxes(feet, ROBOT.cop_half_size)
+            assert np.all(cop @ normals.T <= offsets + tol)
+            centre = None
+        else:
+            foot = before.feet[gait.side(j)]
+            assert np.all(np.abs(cop - foot) <= hcop + tol), (g, np.abs(cop - foot).max(axis=0))
+            centre = foot
+        # CoM box around the support of each sampling instant (both ends of the interval)
+        for state, pos in ((before, com[0]), (after, com[-1])):
+            jj = int(gait.foot_index(state.phase))
+            c = state.feet.mean(axis=0) if jj < 0 else state.feet[gait.side(jj)]
+            assert np.all(np.abs(pos - c) <= hcom + tol)
+        if advanced and gait.is_transfer(g):
+            new = after.feet[gait.side(j + 1)]
+            old = before.feet[gait.side(j)]
+            dx, dy = new - old
+            assert ROBOT.step_x[0] - tol <= dx <= ROBOT.step_x[1] + tol
+            lat = dy if gait.side(j + 1) == 0 else -dy
+            assert ROBOT.step_y[0] - tol <= lat <= ROBOT.step_y[1] + tol
+        del centre
+
+
+@pytest.mark.parametrize("preset_name", ["fine", "paper"])
+@pytest.mark.parametrize("factory", [mpc_ps, mpc_ttd])
+def test_free_walking_tracks_reference_and_respects_regions(preset_name, factory):
+    run = closed_loop(factory(), preset_name, seconds=20.0)
+    assert not any(s.fallback for s in run.steps)
+    assert all(s.status == "optimal" for s in run.steps)
+    disc = preset(preset_name)
+    cycle = 2 * disc.samples_per_step  # a left and a right step
+    x = np.array([s.com[0, 0] for s in run.states])
+    # steady state: mean velocity over every full gait cycle after 8 s
+    start = int(round(8.0 / disc.period))
+    means = [(x[k + cycle] - x[k]) / (cycle * disc.period) for k in range(start, len(x) - cycle)]
+    assert np.all(np.abs(np.array(means) - 0.5) <= 0.02 * 0.5), (min(means), max(means))
+    _check_regions(run, preset_name)
+
+
+@pytest.mark.parametrize("preset_name", ["fine", "paper"])
+def test_zero_reference_comes_to_rest_and_stays_balanced(preset_name):
+    run = closed_loop(mpc_ttd(), preset_name, seconds=12.0, vref=(0.0, 0.0))
+    assert not any(s.fallback for s in run.steps)
+    disc = preset(preset_name)
+    cycle = 2 * disc.samples_per_step
+    pos = np.array([s.com[0] for s in run.states])
+    start = int(round(6.0 / disc.period))
+    # no drift: zero mean velocity over every gait cycle (the fixed-timing gait steps in place)
+    drift = [np.linalg.norm(pos[k + cycle] - pos[k]) / (cycle * disc.period) for k in range(start, len(pos) - cycle)]
+    assert max(drift) < 1e-3
+    assert np.all(np.abs(pos[:, 0]) < 0.05)
+    # balanced: the capture point stays within reach of the support (0-step capturable plans)
+    _check_regions(run, preset_name)
+
+
+def _wall(x0=4.5, speed=-0.5):
+    ys = np.arange(-5.0, 5.01, 1.0)
+    return Crowd.from_people([[x0, y] for y in ys], [[speed, 0.0]] * len(ys), radius=0.5)
+
+
+def test_passive_safety_robot_at_rest_at_unavoidable_contact_paper_preset():
+    # the wall is in the field of view from the start (the first plan already knows it)
+    run = closed_loop(mpc_ps(), "paper", crowd=_wall(x0=3.9), seconds=20.0)
+    assert run.contact is not None, "a wall of people walking at the robot must reach it"
+    assert run.contact.robot_speed < 0.05, run.contact
+    assert any(s.fallback for s in run.steps)
+
+
+def test_passive_safety_fine_preset_contact_slower_than_the_people():
+    """With 1.6 s plans the robot is touched as its last safe plan ends: the capture point is at
+    rest there (S) but the CoM still converges to it, so the robot is not at rest; the relative
+    velocity stays below the people's own speed (paper §VII-B.2)."""
+    run = closed_loop(mpc_ps(), "fine", crowd=_wall(x0=3.9), seconds=20.0)
+    assert run.contact is not None
+    assert any(s.fallback for s in run.steps)
+    assert run.contact.relative_velocity <= 0.5
+    last = run.steps[-1]
+    assert last.fallback
+
+
+def test_ttd_strategy_hits_the_same_wall():
+    run = closed_loop(mpc_ttd(), "fine", crowd=_wall(x0=3.9), seconds=20.0)
+    assert run.contact is not None
+
+
+def _random_case(rng):
+    """A robot state from a short free walk, and a crowd around it."""
+    disc = preset("fine")
+    walk = closed_loop(mpc_ttd(), "fine", seconds=float(rng.integers(8, 30)) * disc.period)
+    state = walk.states[-1]
+    n = int(rng.integers(1, 8))
+    angles = rng.uniform(-np.pi / 2, np.pi / 2, n)
+    dist = rng.uniform(1.3, 3.8, n)
+    pos = state.com[0] + np.stack([dist * np.cos(angles), dist * np.sin(angles)], axis=1)
+    vel = np.stack([np.full(n, -0.5), rng.uniform(-0.2, 0.2, n)], axis=1)
+    crowd = Crowd.from_people(pos - vel * state.time, vel)
+    perception = PerceptionConfig(position_error=float(rng.choice([0, 0.15, 0.3])),
+                                  velocity_error=float(rng.choice([0, 0.05, 0.1])))
+    zones = perceive(crowd, state.time, state.com[0], perception, rng)
+    return state, zones
+
+
+def _sampled_ttd(controller, state, zones, tol=1e-4):
+    """Solve the controller's hierarchy once; return (index of the first instant whose linearised
+    collision row is violated, N + 1 if none; whether the plan meets (W) and (S))."""
+    controller.configure(ROBOT, preset("fine"))
+    blocks, support, layout = controller.model.blocks(
+        state, zones, np.array([0.5, 0.0]), controller.predicted_com(state, np.array([0.5, 0.0]))
+    )
+    problem, _, _, _ = controller.build(state, zones, np.array([0.5, 0.0]))
+    from baselines.lexls import solve
+
+    x = solve(problem).x
+    N = controller.model.horizon
+    first = N + 1
+    for k in range(1, N + 1):
+        b = blocks[f"collision@{k}"]
+        if np.any(b.A @ x < b.lower - tol):
+            first = k
+            break
+    valid = all(
+        np.all(blk.A @ x >= blk.lower - tol) and np.all(blk.A @ x <= blk.upper + tol)
+        for blk in (blocks["walking"], blocks["stop"])
+    )
+    return first, valid
+
+
+def test_ttd_plan_time_to_danger_not_below_passive_safety():
+    """Paper eq. (23) on 100 random states and crowds: the time to danger that MPC_TTD's plan
+    reaches (the first instant whose collision constraint it violates) is never earlier than
+    MPC_PS's plan's, among the PS plans that are dynamically valid (meet (W) and (S))."""
+    rng = np.random.default_rng(7)
+    compared = 0
+    strictly = 0
+    for _ in range(100):
+        state, zones = _random_case(rng)
+        a, valid_a = _sampled_ttd(mpc_ttd(), state, zones)
+        b, valid_b = _sampled_ttd(mpc_ps(), state, zones)
+        assert valid_a, "MPC_TTD's first level is (W) + (S): its plans are always valid"
+        if valid_b:
+            compared += 1
+            assert a >= b, (a, b)
+            strictly += a > b
+    assert compared >= 50
+
+
+def test_same_seed_same_trajectory_bit_for_bit():
+    rng = np.random.default_rng(3)
+    pos = np.stack([rng.uniform(4, 14, 16), rng.uniform(-4, 4, 16)], axis=1)
+    vel = np.stack([np.full(16, -0.5), rng.uniform(-0.2, 0.2, 16)], axis=1)
+    crowd = Crowd.from_people(pos, vel)
+    perception = PerceptionConfig(position_error=0.15, velocity_error=0.05)
+    runs = [closed_loop(mpc_ttd(), "fine", crowd=crowd, seconds=6.0, perception=perception, seed=11)
+            for _ in range(2)]
+    a, b = runs
+    assert len(a.states) == len(b.states)
+    for sa, sb in zip(a.states, b.states):
+        assert sa == sb
+
+
+def test_model_prediction_matches_the_plant_for_a_capturable_plan():
+    disc = preset("fine")
+    model = MPCModel(ROBOT, disc)
+    plant = Plant(ROBOT, disc)
+    state = RobotState(time=0.0, com=np.array([[0.0, 0.01], [0.3, -0.1], [0.2, 0.3]]),
+                       feet=np.array([[0.0, 0.1], [0.0, -0.1]]), phase=7)
+    support = model.support(state)
+    layout = model.layout(support)
+    rng = np.random.default_rng(0)
+    x = rng.normal(scale=0.05, size=layout.n)
+    blocks, _, _ = model.blocks(state, DangerZones.empty(0.0), np.zeros(2), np.zeros((17, 2)))
+    stop = blocks["stop"]
+    for a in (0, 1):
+        i = layout.cop(a).start
+        x[i] -= (stop.A[a] @ x - stop.lower[a]) / stop.A[a, i]
+    plan = model.decode(x, state, support, layout)
+    com = state.com
+    for k in range(disc.horizon):
+        com = plant.A @ com + np.outer(plant.B, plan.cop_velocities[k])
+        np.testing.assert_allclose(com, plan.com[k + 1], atol=1e-12)
+    xi_dot = plan.com[-1, 1] + plan.com[-1, 2] / ROBOT.omega
+    np.testing.assert_allclose(xi_dot, 0.0, atol=1e-12)
+
+
+def test_paper_preset_problem_is_well_conditioned():
+    disc = preset("paper")
+    model = MPCModel(ROBOT, disc)
+    for M in (model.Mc, model.Mv, model.stop_row[None]):
+        assert np.all(np.isfinite(M)) and np.abs(M).max() < 1e3
+    assert np.exp(ROBOT.omega * disc.horizon_time) > 1e23  # what a forward condensing would face
+
+
+def test_policies_by_name():
+    assert baselines.names() == ["mpc_ps", "mpc_ttd"]
+    policy = baselines.make("mpc_ttd")
+    action, state = policy.predict(np.zeros(10))
+    assert action.shape == (2,) and not action.any() and state is None
+    assert policy.controller == "mpc_ttd"
+    with pytest.raises(ConfigError, match="did you mean 'mpc_ps'"):
+        baselines.make("mpc_pss")
