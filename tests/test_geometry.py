@@ -273,7 +273,7 @@ def test_ttd_along_receding_horizon_of_fixed_plan_with_real_perception() -> None
         ep, ev = 0.3 - 0.05 * i, 0.1 - 0.02 * i  # shrinking bounds: each zone inside the last
         zone = zones_of(t, [z0 + v * t], [v], [0.5 + ep], [ev])
         entries.append(t + time_to_danger(traj, zone, R))
-    assert all(b >= a - DEFAULT_TOL for a, b in zip(entries, entries[1:]))
+    assert all(b >= a - DEFAULT_TOL for a, b in zip(entries[:-1], entries[1:], strict=True))
     assert entries[-1] > entries[0]
 
 
