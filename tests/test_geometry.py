@@ -109,7 +109,7 @@ def test_contact_time_and_velocity_match_constant_velocity_analytic(vr, z0, vz) 
     traj = constant_velocity((0.0, 0.0), vr, period, intervals=16)
     crowd = Crowd.from_people([z0], [vz], radius=R)
     d0 = -z0
-    if np.linalg.norm(d0) < 2 * R + 1e-3:
+    if np.linalg.norm(d0) < 2 * R:  # overlapping from the start
         assert first_contact(traj, crowd, R).time == 0.0
         return
     expected = analytic_entry(d0, vr - vz, 2 * R)
