@@ -240,6 +240,7 @@ def _render(args: argparse.Namespace) -> int:
 register_subcommand("evaluate", "run policies on the scenario grid, write results and a report", _build_evaluate)
 register_subcommand("report", "re-draw report.md and its figures from saved results", _build_report)
 register_subcommand("render", "draw one episode to a GIF or MP4", _build_render)
+register_subcommand("train", "train PPO/SAC on top of an MPC (needs ttd-gym[rl])", "agents.cli:build_train")
 
 
 # --- entry point ---------------------------------------------------------------------------------

@@ -1,0 +1,27 @@
+"""Picklable factories of the training and validation environments (no torch imported here)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium
+
+__all__ = ["ENV_ID", "EnvFactory"]
+
+#: The id used in worker processes: ``gymnasium.make`` imports ``ttd_gym`` itself.
+ENV_ID = "ttd_gym:CrowdWalk-v0"
+
+
+@dataclass(frozen=True)
+class EnvFactory:
+    """``EnvFactory(controller, preset, env_kwargs)()`` makes one ``CrowdWalk-v0``."""
+
+    controller: str
+    preset: str
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    def __call__(self) -> gymnasium.Env:
+        """A new environment."""
+        return gymnasium.make(ENV_ID, controller=self.controller, preset=self.preset, **dict(self.env_kwargs))

@@ -1,0 +1,24 @@
+"""Errors raised by :mod:`agents`; all derive from :class:`ttd_gym.errors.TTDGymError`."""
+
+from __future__ import annotations
+
+from ttd_gym.errors import TTDGymError
+
+__all__ = ["AgentError", "ModelLoadError", "ModelMismatchError"]
+
+
+class AgentError(TTDGymError):
+    """Root of the errors of :mod:`agents`."""
+
+
+class ModelLoadError(AgentError, OSError):
+    """A saved model or its metadata is missing, unreadable or corrupt."""
+
+
+class ModelMismatchError(AgentError, ValueError):
+    """A saved model does not fit the environment it is asked to run in.
+
+    Raised when the model's observation layout (shape, layout id, fields) differs from the
+    environment's, or when an observation of another shape reaches :meth:`LearnedPolicy.predict`.
+    The message names both layouts.
+    """

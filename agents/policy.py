@@ -1,0 +1,177 @@
+"""Saved models: metadata (``model.json``), :func:`load` and :class:`LearnedPolicy`.
+
+A trained model is ``DIR/model.zip`` (stable-baselines3's archive) next to ``DIR/model.json``::
+
+    {"format": "ttd-gym-agent/1", "name": "ppo_mpc_ttd", "algo": "ppo", "controller": "mpc_ttd",
+     "preset": "fine", "env_id": "ttd_gym/CrowdWalk-v0", "env_kwargs": {...},
+     "observation": {"shape": [72], "layout_id": "crowd_walk-v0/k8/...", "observed_zones": 8,
+                     "fields": [...]},
+     "action_space": {"shape": [2], "low": [-1, -1], "high": [1, 1]},
+     "policy_kwargs": {...}, "algo_kwargs": {...}, "seed": 0, "timesteps": 1000,
+     "num_timesteps": 1024, "n_envs": 2, "validation": {...}, "training": {...},
+     "versions": {"ttd_gym": ..., "stable_baselines3": ..., "torch": ..., "gymnasium": ...,
+                  "numpy": ..., "python": ...}}
+
+Only this module and :mod:`agents.training` import torch / stable-baselines3, lazily.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.errors import ModelLoadError, ModelMismatchError
+from agents.layout import ObservationLayout, layout_of_env
+from ttd_gym.errors import ConfigError
+
+__all__ = ["FORMAT", "ALGOS", "LearnedPolicy", "load", "read_metadata", "metadata_path"]
+
+FORMAT = "ttd-gym-agent/1"
+#: Supported algorithms: name -> stable-baselines3 class name.
+ALGOS: dict[str, str] = {"ppo": "PPO", "sac": "SAC"}
+
+
+def algo_class(algo: str) -> Any:
+    """The stable-baselines3 class of ``algo`` ("ppo" or "sac")."""
+    if algo not in ALGOS:
+        raise ConfigError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
+    import stable_baselines3
+
+    return getattr(stable_baselines3, ALGOS[algo])
+
+
+def _zip_path(path: str | os.PathLike) -> Path:
+    p = Path(path)
+    if p.is_dir():
+        p = p / "model.zip"
+    elif p.suffix != ".zip":
+        raise ModelLoadError(f"{os.fspath(path)!r} is neither a model directory nor a .zip file")
+    if not p.is_file():
+        raise ModelLoadError(f"no saved model at {os.fspath(p)!r}")
+    return p
+
+
+def metadata_path(zip_path: str | os.PathLike) -> Path:
+    """Where the metadata of a model archive is: ``X.json`` next to ``X.zip``, else ``model.json``
+    in the same directory, else in the parent directory (checkpoints under ``DIR/checkpoints``)."""
+    z = Path(zip_path)
+    for candidate in (z.with_suffix(".json"), z.parent / "model.json", z.parent.parent / "model.json"):
+        if candidate.is_file():
+            return candidate
+    raise ModelLoadError(f"no metadata for {os.fspath(z)!r}: expected {z.with_suffix('.json').name} next to it")
+
+
+def read_metadata(path: str | os.PathLike) -> dict[str, Any]:
+    """The metadata of a saved model (``path`` = its .zip, its directory or its .json)."""
+    p = Path(path)
+    meta_file = p if p.suffix == ".json" else metadata_path(_zip_path(p))
+    try:
+        meta = json.loads(meta_file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ModelLoadError(f"cannot read model metadata {os.fspath(meta_file)!r}: {error}") from error
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise ModelLoadError(f"{os.fspath(meta_file)!r} is not ttd-gym model metadata (format {found!r}, expected {FORMAT!r})")
+    for key in ("algo", "controller", "preset", "observation", "env_kwargs"):
+        if key not in meta:
+            raise ModelLoadError(f"model metadata {os.fspath(meta_file)!r} lacks the field {key!r}")
+    return meta
+
+
+def _stored_layout(meta: Mapping[str, Any]) -> tuple[str, tuple[int, ...], Any]:
+    obs = meta["observation"]
+    try:
+        return str(obs["layout_id"]), tuple(int(n) for n in obs["shape"]), obs.get("observed_zones")
+    except (KeyError, TypeError, ValueError) as error:
+        raise ModelLoadError(f"model metadata has a malformed 'observation' entry: {obs!r}") from error
+
+
+def check_layout(meta: Mapping[str, Any], expected: ObservationLayout, where: str) -> None:
+    """Raise :class:`ModelMismatchError` unless the stored layout is ``expected``."""
+    layout_id, shape, zones = _stored_layout(meta)
+    if layout_id != expected.layout_id or shape != expected.shape:
+        raise ModelMismatchError(
+            f"model {where!r} was trained on observation layout {layout_id} (shape {shape}, "
+            f"observed_zones={zones}), but the environment produces {expected.describe()}; "
+            "retrain the model, or run it in an environment with the same observed_zones and "
+            "the ttd-gym version it was trained with"
+        )
+
+
+class LearnedPolicy:
+    """A trained stable-baselines3 model behind the ``PolicyPredictor`` protocol of the harness.
+
+    Attributes: ``name``, ``controller`` (the MPC the env must run), ``preset``, ``algo``,
+    ``metadata`` (the ``model.json`` dict), ``path`` (the .zip), ``model`` (the SB3 model, CPU).
+    Pickling stores the path only; unpickling loads the model again.
+    """
+
+    def __init__(self, model: Any, metadata: Mapping[str, Any], path: str | os.PathLike | None = None, name: str | None = None) -> None:
+        self.model = model
+        self.metadata: dict[str, Any] = dict(metadata)
+        self.path = None if path is None else Path(path)
+        self.algo: str = str(self.metadata["algo"])
+        self.controller: str = str(self.metadata["controller"])
+        self.preset: str = str(self.metadata["preset"])
+        self.name: str = name or str(self.metadata.get("name") or f"{self.algo}_{self.controller}")
+        self._shape = tuple(int(n) for n in self.metadata["observation"]["shape"])
+        self._layout_id = str(self.metadata["observation"]["layout_id"])
+
+    def __repr__(self) -> str:
+        return f"LearnedPolicy({self.name!r}, algo={self.algo!r}, controller={self.controller!r}, preset={self.preset!r})"
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        if self.path is None:
+            raise ConfigError(f"policy {self.name!r} has no saved file and cannot be pickled; save it first")
+        return (load, (os.fspath(self.path), None, self.name))
+
+    def reset(self, seed: int | None = None) -> None:
+        """Seed the model's random generators (used by ``deterministic=False`` only)."""
+        if seed is not None:
+            self.model.set_random_seed(int(seed) % 2**32)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """The model's action for one observation ``(D,)`` or a batch ``(n, D)``."""
+        obs = np.asarray(observation, dtype=np.float32)
+        if obs.ndim not in (1, 2) or obs.shape[-1:] != self._shape:
+            raise ModelMismatchError(
+                f"policy {self.name!r} expects observations of layout {self._layout_id} (shape "
+                f"{self._shape} or (n, {self._shape[0]})), got shape {obs.shape}"
+            )
+        return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+def load(path: str | os.PathLike, env_kwargs: Mapping[str, Any] | None = None, name: str | None = None) -> LearnedPolicy:
+    """Load a saved model (its .zip or its directory) on the CPU.
+
+    The model's stored observation layout must be the one that ``CrowdWalk-v0`` produces now with
+    ``env_kwargs`` (default: the environment's defaults, which is what the evaluation harness
+    runs, e.g. ``observed_zones=8``); otherwise :class:`ModelMismatchError`. A missing or corrupt
+    archive or metadata raises :class:`ModelLoadError`. ``name`` overrides the recorded name.
+    """
+    zip_path = _zip_path(path)
+    meta = read_metadata(metadata_path(zip_path))
+    check_layout(meta, layout_of_env(env_kwargs), os.fspath(zip_path))
+    cls = algo_class(str(meta["algo"]))
+    try:
+        model = cls.load(os.fspath(zip_path), device="cpu")
+    except Exception as error:  # SB3 raises zipfile, pickle, torch and key errors alike
+        raise ModelLoadError(f"cannot load model {os.fspath(zip_path)!r} ({type(error).__name__}: {error})") from error
+    space = model.observation_space
+    if tuple(space.shape) != tuple(meta["observation"]["shape"]):
+        raise ModelMismatchError(
+            f"model {os.fspath(zip_path)!r}: its network takes observations of shape {tuple(space.shape)} "
+            f"but its metadata says {meta['observation']['layout_id']} (shape {tuple(meta['observation']['shape'])})"
+        )
+    return LearnedPolicy(model, meta, zip_path, name=name)
