@@ -5,12 +5,14 @@ torch is imported only when ``train`` runs::
 
     ttd-gym train --algo ppo --controller mpc_ttd [--preset fine] --timesteps N [--seed S]
                   [--n-envs K] [--max-minutes M] [--crowd-size Z] [--position-error E]
-                  [--velocity-error V] [--max-time T] [--net-arch 64 64] --out DIR
+                  [--velocity-error V] [--max-time T] [--net-arch 64 64]
+                  [--algo-kwargs JSON] --out DIR
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Callable
 
@@ -31,11 +33,22 @@ def build_train(parser: argparse.ArgumentParser) -> Callable[[argparse.Namespace
     parser.add_argument("--velocity-error", type=float, default=None, help="[m/s] (default 0)")
     parser.add_argument("--max-time", type=float, default=None, help="episode length [s] (default 20)")
     parser.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden layer sizes (default 64 64)")
+    parser.add_argument("--algo-kwargs", type=_json_dict, default=None, help='SB3 algorithm arguments as JSON, e.g. \'{"n_steps": 256}\'')
     parser.add_argument("--eval-every", type=int, default=None, help="timesteps between validations")
     parser.add_argument("--eval-episodes", type=int, default=5, help="validation crowds (default 5)")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return _train
+
+
+def _json_dict(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"not JSON: {text!r} ({error})") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return value
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -67,6 +80,7 @@ def _train(args: argparse.Namespace) -> int:
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes,
         progress=not args.no_progress,
+        algo_kwargs=args.algo_kwargs,
         max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
     )
     final = policy.validation[-1] if policy.validation else None

@@ -243,7 +243,7 @@ def test_cli_train_then_evaluate_end_to_end(tmp_path: Path, capsys: pytest.Captu
 
     run = tmp_path / "cli_ppo"
     assert main(["train", "--algo", "ppo", "--timesteps", "32", "--n-envs", "1", "--max-time", "1",
-                 "--net-arch", "16", "--eval-episodes", "1", "--no-progress", "--out", str(run)]) == 0
+                 "--net-arch", "16", "--algo-kwargs", "{\"n_steps\": 16, \"batch_size\": 16}", "--eval-episodes", "1", "--no-progress", "--out", str(run)]) == 0
     assert agents.read_metadata(run)["num_timesteps"] == 32
     out = tmp_path / "eval"
     assert main(["evaluate", "--policy", str(run / "model.zip"), "--policy", "mpc_ttd", "--policy", "mpc_ps",
@@ -254,3 +254,17 @@ def test_cli_train_then_evaluate_end_to_end(tmp_path: Path, capsys: pytest.Captu
     assert (out / "report.md").is_file()
     assert main(["train", "--algo", "a2c", "--timesteps", "8", "--out", str(tmp_path / "bad")]) == 2
     assert "algo" in capsys.readouterr().err
+
+
+def test_training_curve_from_saved_records(ppo_run: agents.TrainedPolicy, tmp_path: Path) -> None:
+    from agents.curves import training_curve, write_training_curve
+
+    curve = training_curve(ppo_run.out, window=5)
+    monitor = pd.read_csv(ppo_run.out / "monitor.csv", skiprows=1)
+    assert len(curve) == len(monitor)
+    assert curve["timesteps"].iloc[-1] == monitor["l"].sum()
+    assert curve["reward_avg"].iloc[4] == pytest.approx(monitor["r"].iloc[:5].mean())
+    csv_path, png_path = write_training_curve(ppo_run.out, tmp_path)
+    assert len(pd.read_csv(csv_path)) == len(monitor) and png_path.stat().st_size > 1000
+    with pytest.raises(ModelLoadError, match="no training record"):
+        training_curve(tmp_path)
