@@ -35,6 +35,9 @@ class MPCController:
     negligible), or the solver fails, the controller keeps following the plan it already has
     (the paper's fallback: that plan stops the robot safely) and records a fallback. Beyond the
     end of the followed plan the robot stands, the CoP servoing the capture point onto itself.
+
+    If the solver raises (e.g. a DAQP exit flag it does not document), the same problem is solved
+    again with ``retry_solver`` (the reference cascade by default) and ``extras["retried"]`` is set.
     """
 
     def __init__(
@@ -43,6 +46,7 @@ class MPCController:
         *,
         solver: str = "daqp",
         solver_options: dict[str, Any] | None = None,
+        retry_solver: str | None = "cascade",
         velocity_weight: float = 0.5,
         cop_weight: float = 150.0,
         tolerance: float = 1e-3,
@@ -50,6 +54,7 @@ class MPCController:
         self._hierarchy_spec = hierarchy
         self.solver = solver
         self.solver_options = dict(solver_options or {})
+        self.retry_solver = retry_solver
         self.velocity_weight = check_positive("velocity_weight", velocity_weight)
         self.cop_weight = check_positive("cop_weight", cop_weight)
         self.tolerance = check_positive("tolerance", tolerance)
@@ -142,12 +147,21 @@ class MPCController:
         status = "optimal"
         accepted = False
         solution = None
+        retried = False
         try:
             solution = solve(problem, backend=self.solver, **self.solver_options)
             status = solution.status
         except LexError as error:
             status = f"failed: {error}"
-            violations[:] = np.nan
+            if self.retry_solver is not None and self.retry_solver != self.solver:
+                retried = True
+                try:
+                    solution = solve(problem, backend=self.retry_solver)
+                    status = solution.status
+                except LexError as retry_error:
+                    status = f"failed: {error}; {self.retry_solver}: {retry_error}"
+            if solution is None:
+                violations[:] = np.nan
         if solution is not None:
             violations[index] = solution.violation_norms
             first = solution.violations[0] if index and index[0] == 0 else np.zeros(0)
@@ -179,7 +193,7 @@ class MPCController:
             violations=violations,
             status=status,
             solve_time=time.perf_counter() - started,
-            extras={"iterations": getattr(solution, "iterations", 0)},
+            extras={"iterations": getattr(solution, "iterations", 0), "retried": retried},
         )
 
     # ---------------------------------------------------------------- helpers
