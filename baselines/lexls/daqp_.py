@@ -1,0 +1,149 @@
+"""DAQP backend: the whole hierarchy in one call of DAQP's native hierarchical mode.
+
+DAQP (``daqp.solve`` with ``break_points``) solves level after level inside one C call: each level's
+rows are made soft, a least-distance problem (``0.5 ||x||^2`` plus a heavy penalty on the slacks)
+is solved, then the level's rows become hard with their bounds shifted by the optimal slack. Two facts make the raw call wrong for our problem, and this
+module corrects both exactly:
+
+* DAQP normalises every row to unit norm, so its slack of row ``i`` is ``v_i / ||a_i||``: row norms
+  and our weights would be ignored. We append one auxiliary variable ``z``, pinned to ``0`` by a
+  level of its own placed first, and give row ``i`` of level ``k`` the coefficient ``c_i`` on ``z``
+  with ``||a_i||^2 + c_i^2 = (N_k / w_i)^2`` (``N_k = max_i w_i ||a_i||``). As ``z = 0`` the
+  feasible set and the violations do not change, but DAQP's normalised slack becomes
+  ``w_i v_i / N_k``: the level's cost is exactly ``sum (w_i v_i)^2`` up to a constant.
+* The tie-break: DAQP's soft slack enters as ``rho * s_hat`` with ``||s_hat||^2`` penalised next
+  to ``||x||^2`` (``rho = 1e-8``, fixed inside DAQP), so each level trades its cost against
+  ``||x||^2`` at a relative ``rho^2 = 1e-16``: DAQP returns the exact lexicographic optimum (to
+  rounding) and, among the optima, the minimum-norm ``x`` - the uniqueness rule the cascade
+  implements with its final minimum-norm QP.
+
+Also: ``f=None`` (a zero linear term makes DAQP return exit flag -8), infinite bounds mapped to
+DAQP's ``1e30``, and every exit flag other than 1 (optimal) and 2 (optimal, soft constraints
+violated) raised as :class:`SolverError`.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import SolverError
+from .problem import LexProblem
+from .solution import LexSolution, make_solution
+
+__all__ = ["solve_daqp", "DAQP_RHO_SOFT", "DAQP_EXIT_FLAGS", "OPTIONS"]
+
+DAQP_RHO_SOFT = 1e-8  # DAQP_HIQP_SOFT in DAQP's src/hierarchical.c (not settable)
+_DAQP_INF = 1e30
+#: Meaning of DAQP's exit flags (``daqp/include/constants.h``).
+DAQP_EXIT_FLAGS: dict[int, str] = {
+    2: "soft optimal", 1: "optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
+    -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set",
+    -7: "time limit", -8: "zero linear term (pass f=None)", -9: "too many active constraints",
+}
+#: Options accepted by :func:`solve_daqp` and their defaults.
+OPTIONS: dict[str, Any] = {"iter_limit": 10000, "primal_tol": 1e-9, "z_tol": 1e-7}
+
+
+def build(problem: LexProblem) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                   NDArray[np.float64], NDArray[np.intc]]:
+    """Build DAQP's augmented hierarchy ``(A, upper, lower, break_points)``.
+
+    Parameters
+    ----------
+    problem : LexProblem
+        The problem.
+    Returns
+    -------
+    A : ndarray, shape (1 + m, n + 1)
+        Row 0 pins ``z = 0``; then every level's rows, each of unit norm, with the ``z`` column.
+    upper, lower : ndarray, shape (1 + m,)
+        Bounds, scaled with the rows, infinite ones as ``+-1e30``.
+    break_points : ndarray of intc
+        Cumulative row counts, one per non-empty level plus the ``z`` level.
+    """
+    n = problem.n
+    blocks = [np.eye(1, n + 1, n)]
+    ups = [np.zeros(1)]
+    los = [np.zeros(1)]
+    bps = [1]
+    for lev in problem.levels:
+        if lev.m == 0:
+            continue
+        w = lev.weights if lev.weights is not None else np.ones(lev.m)
+        rn = np.linalg.norm(lev.A, axis=1)
+        big_n = float(np.max(w * rn))
+        if big_n == 0.0:  # only zero rows: constant violation, any scale
+            big_n = 1.0
+        t = big_n / w  # target norm of each augmented row
+        c = np.sqrt(np.maximum(t * t - rn * rn, 0.0))
+        blk = np.empty((lev.m, n + 1))
+        blk[:, :n] = lev.A / t[:, None]
+        blk[:, n] = c / t
+        blocks.append(blk)
+        ups.append(np.minimum(lev.upper / t, _DAQP_INF))
+        los.append(np.maximum(lev.lower / t, -_DAQP_INF))
+        bps.append(bps[-1] + lev.m)
+    return (np.vstack(blocks), np.concatenate(ups), np.concatenate(los),
+            np.asarray(bps, dtype=np.intc))
+
+
+def solve_daqp(problem: LexProblem, x0: NDArray[np.float64] | None = None,
+               **options: Any) -> LexSolution:
+    """Solve ``problem`` with DAQP's hierarchical mode (one C call).
+
+    Parameters
+    ----------
+    problem : LexProblem
+        The hierarchy.
+    x0 : ndarray, shape (n,), optional
+        Warm start: DAQP's initial active set is taken from the rows nearly active at ``x0``.
+    iter_limit : int, default 10000
+        DAQP's iteration cap (all levels together).
+    primal_tol : float, default 1e-9
+        DAQP's primal feasibility tolerance (on unit-norm rows).
+    z_tol : float, default 1e-7
+        Largest accepted value of the pinned auxiliary variable (a sanity check).
+
+    Returns
+    -------
+    LexSolution
+
+    Raises
+    ------
+    SolverError
+        DAQP's exit flag is not 1 or 2, DAQP raised, or the result is not finite.
+    """
+    import daqp  # local: importing the package must not need the solver
+
+    t0 = time.perf_counter()
+    A, up, lo, bp = build(problem)
+    kwargs: dict[str, Any] = {"iter_limit": int(options["iter_limit"]),
+                              "primal_tol": float(options["primal_tol"])}
+    if x0 is not None:
+        kwargs["primal_start"] = np.append(np.asarray(x0, dtype=np.float64), 0.0)
+    try:
+        xa, _fval, flag, info = daqp.solve(None, None, A, up, lo, None, bp, **kwargs)
+    except Exception as exc:  # foreign errors re-raised as ours
+        raise SolverError(f"daqp raised {type(exc).__name__}: {exc}") from exc
+    elapsed = time.perf_counter() - t0
+    if flag not in (1, 2):
+        raise SolverError(f"daqp failed: exit flag {flag} ({DAQP_EXIT_FLAGS.get(flag, 'unknown')}) "
+                          f"after {info.get('iterations')} iterations on a problem with n = "
+                          f"{problem.n}, {problem.m} rows, {len(problem)} levels")
+    xa = np.asarray(xa)
+    if not np.all(np.isfinite(xa)):
+        raise SolverError("daqp returned a non-finite x")
+    x = xa[: problem.n]
+    z = float(xa[problem.n])
+    if abs(z) > float(options["z_tol"]) * (1.0 + float(np.max(np.abs(x), initial=0.0))):
+        raise SolverError(f"daqp moved the pinned auxiliary variable to z = {z:g}; the result "
+                          "does not solve the problem")
+    return make_solution(problem, x, status="optimal", iterations=int(info["iterations"]),
+                         solve_time=elapsed, backend="daqp",
+                         extras={"exitflag": int(flag), "z": z,
+                                 "daqp_solve_time": float(info["solve_time"]),
+                                 "daqp_setup_time": float(info["setup_time"])})
