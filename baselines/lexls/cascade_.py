@@ -31,7 +31,7 @@ __all__ = ["solve_cascade", "OPTIONS"]
 
 #: Options accepted by :func:`solve_cascade` and their defaults.
 OPTIONS: dict[str, Any] = {"reg": 1e-12, "min_norm": True, "qp_solver": "proxqp", "max_iter": 2000, "eps_abs": 1e-10,
-                           "tol": 1e-9, "skip_tol": 1e-10}
+                           "tol": 1e-9, "skip_tol": 1e-10, "snap": 1e-7}
 
 
 def _level_qp(n: int, A: NDArray[np.float64], lo: NDArray[np.float64], up: NDArray[np.float64],
@@ -96,6 +96,25 @@ def _solve_proxqp(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray[np
                       f"max_iter = {max_iter})")
 
 
+def _solve_daqp_qp(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray[np.float64],
+                   up: NDArray[np.float64], max_iter: int) -> tuple[NDArray[np.float64], int]:
+    """One level QP with DAQP's plain (non-hierarchical) QP mode; ``f=None`` avoids exit flag -8.
+
+    (qpsolvers always passes a linear term, which DAQP rejects when it is zero.)
+    """
+    import daqp  # local: importing the package must not need the solver
+
+    try:
+        z, _f, flag, info = daqp.solve(P, None, C, np.minimum(up, 1e30), np.maximum(lo, -1e30),
+                                       iter_limit=max_iter)
+    except Exception as exc:  # foreign errors re-raised as ours
+        raise SolverError(f"daqp raised {type(exc).__name__}: {exc}") from exc
+    if flag != 1 or not np.all(np.isfinite(z)):
+        raise SolverError(f"daqp failed on a level QP: exit flag {flag} after {info['iterations']} "
+                          "iterations")
+    return np.asarray(z), int(info["iterations"])
+
+
 def _solve_qpsolvers(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray[np.float64],
                      up: NDArray[np.float64], solver: str, max_iter: int,
                      eps_abs: float) -> tuple[NDArray[np.float64], int]:
@@ -148,14 +167,18 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     min_norm : bool, default True
         Finish with the minimum-norm ``x`` of the set kept from all levels (the uniqueness rule).
     qp_solver : str, default "proxqp"
-        ``"proxqp"`` uses proxsuite's dense API directly; any other name goes through
-        ``qpsolvers.solve_problem(..., solver=qp_solver)``.
+        ``"proxqp"`` uses proxsuite's dense API directly, ``"daqp"`` DAQP's plain QP mode directly
+        (qpsolvers' wrapper passes a zero linear term, which DAQP rejects); any other name goes
+        through ``qpsolvers.solve_problem(..., solver=qp_solver)``.
     max_iter : int, default 2000
         Iteration cap per QP.
     eps_abs : float, default 1e-10
         ProxQP's absolute accuracy.
     tol : float, default 1e-9
         Relative relaxation of the bounds kept from solved levels.
+    snap : float, default 1e-7
+        A row whose violation after its level's QP is below ``snap * (1 + |a_i x|)`` keeps its own
+        bounds (that violation is the bias of ``reg``, not a conflict).
     skip_tol : float, default 1e-10
         A level is skipped when every row's violation at the current ``x`` is below
         ``skip_tol * (1 + |a_i x|)``.
@@ -183,7 +206,9 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     eps_abs = float(options["eps_abs"])
     tol = float(options["tol"])
     skip_tol = float(options["skip_tol"])
+    snap = float(options["snap"])
     direct = solver == "proxqp"
+    thin_eq = direct
     t0 = time.perf_counter()
     n = problem.n
     x = np.zeros(n)
@@ -202,6 +227,8 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
             P, C, lo, up = _level_qp(n, lev.A, lev.lower, lev.upper, w, reg, Ah, loh, uph)
             if direct:
                 z, it = _solve_proxqp(P, C, lo, up, max_iter, eps_abs)
+            elif solver == "daqp":
+                z, it = _solve_daqp_qp(P, C, lo, up, max_iter)
             else:
                 z, it = _solve_qpsolvers(P, C, lo, up, solver, max_iter, eps_abs)
             iterations += it
@@ -210,7 +237,11 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
         # keep the level: bounds moved to include A x*, relaxed by tol; equality rows stay
         # equalities (moved to A x*), as thin bands make ProxQP's infeasibility test misfire
         slack = tol * (1.0 + np.abs(ax))
-        is_eq = lev.lower == lev.upper
+        # rows violated only by the regularisation's bias keep their own bounds
+        v = ax - np.clip(ax, lev.lower, lev.upper)
+        ax = np.where(np.abs(v) <= snap * (1.0 + np.abs(ax)), ax - v, ax)
+        is_eq = (lev.lower == lev.upper) & (np.abs(lev.violation(x)) == 0.0) if thin_eq else \
+            np.zeros(lev.m, dtype=bool)
         Ah = np.vstack([Ah, lev.A])
         loh = np.concatenate([loh, np.where(is_eq, ax, np.minimum(lev.lower, ax) - slack)])
         uph = np.concatenate([uph, np.where(is_eq, ax, np.maximum(lev.upper, ax) + slack)])
@@ -218,6 +249,8 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
         P = 2.0 * np.eye(n)
         if direct:
             x, it = _solve_proxqp(P, Ah, loh, uph, max_iter, eps_abs)
+        elif solver == "daqp":
+            x, it = _solve_daqp_qp(P, Ah, loh, uph, max_iter)
         else:
             x, it = _solve_qpsolvers(P, Ah, loh, uph, solver, max_iter, eps_abs)
         iterations += it

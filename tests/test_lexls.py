@@ -1,0 +1,149 @@
+"""Tests of baselines.lexls: hand-solved hierarchies, backend agreement, input errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines.lexls import (BackendNotFound, Level, LexError, LexProblem, ProblemError,
+                             SolverError, backends, solve)
+from baselines.lexls.generate import mpc_like
+from ttd_gym.errors import TTDGymError
+
+BACKENDS = ["daqp", "cascade"]
+RTOL, ATOL = 1e-6, 1e-8  # agreement of per-level violation norms: |a-b| <= RTOL*|b| + ATOL
+
+
+# ---------------------------------------------------------------- hand-solved hierarchies
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_conflicting_levels(backend: str) -> None:
+    # x0 <= 1 first; then x0 >= 2 and x1 = 3: level 1 keeps x0 = 1, x1 = 3, cost 1
+    p = LexProblem((Level.inequality([[1.0, 0.0]], [1.0], name="cap"),
+                    Level([[1.0, 0.0], [0.0, 1.0]], [2.0, 3.0], [np.inf, 3.0], name="want")))
+    s = solve(p, backend)
+    np.testing.assert_allclose(s.x, [1.0, 3.0], atol=1e-6)
+    np.testing.assert_allclose(s.violation_norms, [0.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(s.violations[1], [-1.0, 0.0], atol=1e-6)
+    assert s.backend == backend and s.status == "optimal"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_equality_levels_and_min_norm(backend: str) -> None:
+    # x0 + x1 = 2 then nothing: min-norm tie-break gives (1, 1)
+    p = LexProblem((Level.equality([[1.0, 1.0]], [2.0]),))
+    np.testing.assert_allclose(solve(p, backend).x, [1.0, 1.0], atol=1e-6)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_weighted_last_level(backend: str) -> None:
+    # min (x - 0)^2 + (3 (x - 10))^2  ->  x = 90 / 10 = 9
+    p = LexProblem((Level.inequality([[1.0]], [100.0]),
+                    Level.equality([[1.0], [1.0]], [0.0, 10.0], weights=[1.0, 3.0])))
+    s = solve(p, backend)
+    np.testing.assert_allclose(s.x, [9.0], atol=1e-6)
+    np.testing.assert_allclose(s.violation_norms[1], 81.0 + 9.0 * 1.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rows_of_very_different_norms(backend: str) -> None:
+    # min x^2 + (100 x - 100)^2  ->  x = 1e4 / (1 + 1e4); DAQP's row normalisation would give 0.5
+    p = LexProblem((Level.equality([[1.0], [100.0]], [0.0, 100.0]),))
+    np.testing.assert_allclose(solve(p, backend).x, [1e4 / (1 + 1e4)], rtol=1e-6)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_infeasible_first_level(backend: str) -> None:
+    # x = 0 and x = 2 conflict: LS gives x = 1 (cost 2); then x <= 0.5 cannot move it
+    p = LexProblem((Level.equality([[1.0], [1.0]], [0.0, 2.0]),
+                    Level.inequality([[1.0]], [0.5])))
+    s = solve(p, backend)
+    np.testing.assert_allclose(s.x, [1.0], atol=1e-5)
+    np.testing.assert_allclose(s.violation_norms, [2.0, 0.25], rtol=1e-5)
+
+
+def test_violations_are_recomputed_from_x() -> None:
+    p = mpc_like(np.random.default_rng(3), n=12, m_total=80, n_levels=5)
+    s = solve(p)
+    for lev, v, nv in zip(p.levels, s.violations, s.violation_norms):
+        np.testing.assert_array_equal(v, lev.violation(s.x))
+        assert nv == pytest.approx(lev.cost(s.x), rel=1e-12, abs=1e-300)
+
+
+# ---------------------------------------------------------------- random agreement
+def _agree(p: LexProblem) -> tuple[float, float]:
+    d, c = solve(p, "daqp"), solve(p, "cascade")
+    err = np.abs(d.violation_norms - c.violation_norms) - (RTOL * np.abs(c.violation_norms) + ATOL)
+    return float(err.max()), float(np.max(np.abs(d.x - c.x)) / (1 + np.max(np.abs(c.x))))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_small_random_hierarchies_agree(seed: int) -> None:
+    p = mpc_like(np.random.default_rng(seed), n=10, m_total=60, n_levels=5)
+    err, dx = _agree(p)
+    assert err <= 0.0 and dx <= 1e-5
+
+
+@pytest.mark.benchmark
+def test_mpc_size_hierarchies_agree() -> None:
+    rng = np.random.default_rng(2023)
+    bad = [k for k in range(200) if _agree(mpc_like(rng))[0] > 0.0]
+    assert not bad, f"{len(bad)} of 200 problems disagree: {bad[:10]}"
+
+
+# ---------------------------------------------------------------- errors
+def test_error_hierarchy() -> None:
+    assert issubclass(LexError, TTDGymError)
+    assert issubclass(ProblemError, ValueError) and issubclass(BackendNotFound, ValueError)
+    assert issubclass(SolverError, RuntimeError)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"A": [[1.0, np.nan]], "lower": [0.0], "upper": [1.0]}, r"row 0: A\[0, 1\] = nan"),
+    ({"A": [[np.inf]], "lower": [0.0], "upper": [1.0]}, r"A\[0, 0\] = inf"),
+    ({"A": [[1.0], [1.0]], "lower": [0.0], "upper": [1.0, 1.0]}, r"lower has shape \(1,\)"),
+    ({"A": [[1.0]], "lower": [np.nan], "upper": [1.0]}, r"lower\[0\] is NaN"),
+    ({"A": [[1.0], [1.0]], "lower": [0.0, 2.0], "upper": [1.0, 1.0]}, r"row 1: lower\[1\] = 2.0 > upper"),
+    ({"A": [[1.0]], "lower": [-np.inf], "upper": [-np.inf]}, r"upper\[0\] = -inf"),
+    ({"A": [[1.0]], "lower": [np.inf], "upper": [np.inf]}, r"lower\[0\] = \+inf"),
+    ({"A": [[1.0]], "lower": [0.0], "upper": [1.0], "weights": [0.0]}, r"weights\[0\] = 0.0"),
+    ({"A": [[1.0]], "lower": [0.0], "upper": [1.0], "weights": [np.inf]}, r"weights\[0\] = inf"),
+    ({"A": [1.0, 2.0], "lower": [0.0], "upper": [1.0]}, r"must be 2-D"),
+])
+def test_malformed_level(kwargs: dict, match: str) -> None:
+    with pytest.raises(ProblemError, match=match):
+        Level(name="bad", **kwargs)
+
+
+def test_messages_name_level_index_and_name() -> None:
+    good = Level.equality([[1.0, 0.0]], [0.0], name="top")
+    bad = Level.equality([[1.0, 0.0]], [0.0], name="low")
+    with pytest.raises(ProblemError, match=r"level 1 \('wide'\): A has 3 columns.*n = 2"):
+        LexProblem((good, Level.equality([[1.0, 0.0, 0.0]], [0.0], name="wide")))
+    with pytest.raises(ProblemError, match="at least one level"):
+        LexProblem(())
+    with pytest.raises(ProblemError, match=r"level 1: expected a Level"):
+        LexProblem((good, "x"))  # type: ignore[arg-type]
+    assert LexProblem((good, bad)).levels[1]._index == 1
+
+
+def test_backend_not_found_lists_and_suggests() -> None:
+    p = LexProblem((Level.equality([[1.0]], [0.0]),))
+    with pytest.raises(BackendNotFound, match=r"'daqq'.*\['daqp', 'cascade'\].*did you mean 'daqp'"):
+        solve(p, "daqq")
+    assert backends() == ("daqp", "cascade")
+
+
+def test_unknown_option_and_bad_x0() -> None:
+    p = LexProblem((Level.equality([[1.0]], [0.0]),))
+    with pytest.raises(ProblemError, match=r"unknown option 'max_iters'.*did you mean 'max_iter'"):
+        solve(p, "cascade", max_iters=3)
+    with pytest.raises(ProblemError, match=r"x0 must be .*\(1,\)"):
+        solve(p, x0=[0.0, 1.0])
+
+
+def test_solver_failure_is_raised_not_returned() -> None:
+    p = LexProblem((Level.equality([[1.0], [1.0]], [0.0, 2.0]), Level.inequality([[1.0]], [0.5])))
+    with pytest.raises(SolverError, match="proxqp failed"):
+        solve(p, "cascade", max_iter=1, eps_abs=1e-14)
+    with pytest.raises(SolverError, match="daqp failed: exit flag"):
+        solve(mpc_like(np.random.default_rng(0)), "daqp", iter_limit=2)
