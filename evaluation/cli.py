@@ -114,7 +114,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from ttd_gym.validation import check_choice
 
     from evaluation import scenarios as grid_module
-    from evaluation.harness import evaluate
+    from evaluation.harness import EXECUTORS, evaluate, policy_labels
     from evaluation.metrics import collision_rate
     from evaluation.report import write_report
 
@@ -131,7 +131,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         velocity_errors=args.velocity_error or grid_module.PAPER_VELOCITY_ERRORS,
     )
     env_kwargs = {} if args.max_time is None else {"max_time": args.max_time}
+    check_choice("--executor", args.executor, EXECUTORS)
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     policies = args.policy or list(DEFAULT_POLICIES)
+    policy_labels(policies)  # unknown policies fail here, before anything is written
     out = Path(args.out)
     print(
         f"ttd-gym evaluate: {len(policies)} policies x {len(scenarios)} scenarios "

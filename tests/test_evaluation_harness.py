@@ -297,10 +297,15 @@ def test_ray_executor_gives_the_local_table(tmp_path):
         log_to_driver=False,
         runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join([str(HERE), str(ROOT)])}},
     )
+    real = grid((16,), (0.15,), (0.05,), 2)
+    real_kwargs = {"env_kwargs": {"max_time": 2.0}, "progress": False}
     try:
         remote = evaluate(
             POLICIES, scenarios, executor="ray", out=tmp_path, progress=False, runner=fake_runner
         )
+        real_remote = evaluate(["mpc_ps", "mpc_ttd"], real, executor="ray", **real_kwargs)
     finally:
         ray.shutdown()
     pd.testing.assert_frame_equal(deterministic(local), deterministic(remote))
+    real_local = evaluate(["mpc_ps", "mpc_ttd"], real, executor="local", workers=2, **real_kwargs)
+    pd.testing.assert_frame_equal(deterministic(real_local), deterministic(real_remote))
