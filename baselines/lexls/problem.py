@@ -86,7 +86,7 @@ class Level:
         bad = np.argwhere(~np.isfinite(A))
         if bad.size:
             i, j = bad[0]
-            raise ProblemError(f"{label}, row {i}: A[{i}, {j}] = {A[i, j]!r} is not finite")
+            raise ProblemError(f"{label}, row {i}: A[{i}, {j}] = {float(A[i, j])!r} is not finite")
         lower = self._vector(self.lower, "lower", m, label)
         upper = self._vector(self.upper, "upper", m, label)
         for name, vec in (("lower", lower), ("upper", upper)):
@@ -104,7 +104,7 @@ class Level:
         i = np.flatnonzero(lower > upper)
         if i.size:
             k = i[0]
-            raise ProblemError(f"{label}, row {k}: lower[{k}] = {lower[k]!r} > upper[{k}] = {upper[k]!r}")
+            raise ProblemError(f"{label}, row {k}: lower[{k}] = {float(lower[k])!r} > upper[{k}] = {float(upper[k])!r}")
         if self.weights is None:
             weights = np.ones(m)
         else:
@@ -112,7 +112,7 @@ class Level:
             i = np.flatnonzero(~(np.isfinite(weights) & (weights > 0)))
             if i.size:
                 k = i[0]
-                raise ProblemError(f"{label}, row {k}: weights[{k}] = {weights[k]!r} must be finite "
+                raise ProblemError(f"{label}, row {k}: weights[{k}] = {float(weights[k])!r} must be finite "
                                    "and > 0")
         for arr in (A, lower, upper, weights):
             arr.setflags(write=False)
