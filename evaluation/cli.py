@@ -111,12 +111,11 @@ def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
 
 def _evaluate(args: argparse.Namespace) -> int:
     import ttd_gym
-    from ttd_gym.validation import check_choice
-
     from evaluation import scenarios as grid_module
     from evaluation.harness import EXECUTORS, evaluate, policy_labels
     from evaluation.metrics import collision_rate
     from evaluation.report import write_report
+    from ttd_gym.validation import check_choice
 
     preset = check_choice("--preset", args.preset, ttd_gym.preset_names())
     if args.crowds_per_condition < 1:
@@ -142,24 +141,21 @@ def _evaluate(args: argparse.Namespace) -> int:
         f"(K = {args.crowds_per_condition}, preset {preset}) -> {out}",
         file=sys.stderr,
     )
-    try:
-        table = evaluate(
-            policies,
-            scenarios,
-            preset=preset,
-            out=out,
-            executor=args.executor,
-            workers=args.workers,
-            progress=not args.no_progress,
-            env_kwargs=env_kwargs,
-            metadata={
-                "crowds_per_condition": args.crowds_per_condition,
-                "base_seed": args.seed,
-            },
-        )
-    finally:
-        if (out / "episodes.csv").exists():
-            write_report(out)
+    table = evaluate(
+        policies,
+        scenarios,
+        preset=preset,
+        out=out,
+        executor=args.executor,
+        workers=args.workers,
+        progress=not args.no_progress,
+        env_kwargs=env_kwargs,
+        metadata={
+            "crowds_per_condition": args.crowds_per_condition,
+            "base_seed": args.seed,
+        },
+    )
+    write_report(out)
     print(collision_rate(table).to_string(float_format=lambda v: f"{v:.2f}"))
     print(f"report: {out / 'report.md'}")
     return 0
@@ -200,10 +196,9 @@ def _render(args: argparse.Namespace) -> int:
     import numpy as np
 
     import ttd_gym
-    from ttd_gym.validation import check_choice
-
     from evaluation.episode import run_episode
     from evaluation.scenarios import Scenario
+    from ttd_gym.validation import check_choice
 
     preset = check_choice("--preset", args.preset, ttd_gym.preset_names())
     out = Path(args.out)

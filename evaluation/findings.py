@@ -98,7 +98,7 @@ def finding_1(df: pd.DataFrame, ps: str = "mpc_ps", ttd: str = "mpc_ttd") -> Fin
     if early_total == 0:
         firsts = [numbers[f"{p}_first_collision_s"] for p in (ps, ttd)]
         text = ", ".join(
-            f"{p}: first at {t:.2f} s" if t is not None else f"{p}: none" for p, t in zip((ps, ttd), firsts)
+            f"{p}: first at {t:.2f} s" if t is not None else f"{p}: none" for p, t in zip((ps, ttd), firsts, strict=True)
         )
         return Finding(1, claim, REPRODUCED, f"no collision before {EARLY_TIME:g} s ({text})", numbers)
     return Finding(

@@ -22,6 +22,7 @@ import os
 import platform
 import subprocess
 import time
+import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -138,7 +139,7 @@ def _git_commit() -> dict[str, Any]:
 
 
 def write_run_json(out: Path, session: dict[str, Any]) -> dict[str, Any]:
-    """Add or update ``session`` (matched on its ``started``) in ``out/run.json``; return the file.
+    """Add or update ``session`` (matched on its ``session`` id) in ``out/run.json``; return it.
 
     The top level repeats the latest session's settings and sums the wall time of all sessions.
     """
@@ -149,9 +150,9 @@ def write_run_json(out: Path, session: dict[str, Any]) -> dict[str, Any]:
             data = json.loads(path.read_text(encoding="utf-8"))
         except json.JSONDecodeError:
             data = {}
-    sessions = [s for s in data.get("sessions", []) if s.get("started") != session["started"]]
+    sessions = [s for s in data.get("sessions", []) if s.get("session") != session["session"]]
     sessions.append(session)
-    latest = {k: v for k, v in session.items() if k not in ("started", "finished", "elapsed_s", "status")}
+    latest = {k: v for k, v in session.items() if k not in ("session", "started", "finished", "elapsed_s", "status")}
     data = {
         **latest,
         "status": session["status"],
@@ -300,8 +301,9 @@ def evaluate(
         ConfigError: bad arguments. EpisodeError: some episodes raised (the rest are saved).
         KeyboardInterrupt: re-raised after the finished rows are saved.
     """
-    import ttd_gym
     from tqdm.auto import tqdm
+
+    import ttd_gym
 
     preset = check_choice("preset", preset, ttd_gym.preset_names())
     executor = check_choice("executor", executor, EXECUTORS)
@@ -332,6 +334,7 @@ def evaluate(
     clock = time.perf_counter()
     session = {
         **_git_commit(),
+        "session": uuid.uuid4().hex,
         "started": started_at,
         "preset": preset,
         "policies": [name for name, _ in pairs],
@@ -361,7 +364,7 @@ def evaluate(
 
     failures: list[tuple[Task, BaseException]] = []
     completed = 0
-    status = "interrupted"
+    status = "error"
     record("running", 0)
     bar = tqdm(
         total=len(tasks),
@@ -386,9 +389,13 @@ def evaluate(
             completed += 1
             bar.update(1)
         status = "failed" if failures else "complete"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
     finally:
-        with contextlib.suppress(Exception):
-            iterator.close()  # type: ignore[union-attr]
+        close = getattr(iterator, "close", None)
+        if close is not None:
+            close()
         bar.close()
         if store is not None:
             store.close()
@@ -405,6 +412,6 @@ def evaluate(
         table = store.read()
     else:
         table = rows_to_frame(rows)
-    keys = list(zip(table["policy"], table["preset"], table["scenario"]))
+    keys = list(zip(table["policy"], table["preset"], table["scenario"], strict=True))
     table = table[[k in wanted for k in keys]]
     return sort_results(table)

@@ -151,7 +151,7 @@ def by_condition(
         hit = sub[sub["collided"]]
         records.append(
             {
-                **dict(zip(("policy", *by), keys)),
+                **dict(zip(("policy", *by), keys, strict=True)),
                 **_rate_row(sub["collided"], confidence),
                 "median_collision_time": float(hit["collision_time"].median()) if len(hit) else math.nan,
                 "median_relative_velocity": (

@@ -7,6 +7,7 @@ the real environment are in ``test_evaluation_cli.py``.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -216,7 +217,7 @@ def test_keyboard_interrupt_then_resume_gives_the_uninterrupted_table(tmp_path):
 
     resumed = evaluate(POLICIES, scenarios, out=out, executor="serial", progress=False, runner=counting)
     assert len(calls) == len(reference) - len(saved)  # nothing repeated
-    assert not {(p, s) for p, s in zip(saved["policy"], saved["scenario"])} & set(calls)
+    assert not {(p, s) for p, s in zip(saved["policy"], saved["scenario"], strict=True)} & set(calls)
     pd.testing.assert_frame_equal(deterministic(reference), deterministic(resumed))
     # the saved rows kept their original values (nothing finished is rewritten)
     pd.testing.assert_frame_equal(load_results(out).iloc[: len(saved)], saved)
@@ -276,6 +277,27 @@ def test_bad_harness_arguments():
         evaluate(POLICIES, scenarios, workers=0, runner=fake_runner)
     with pytest.raises(ConfigError, match="predict"):
         evaluate([object()], scenarios, runner=fake_runner)
+
+
+def test_ray_missing_is_a_clear_error(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    with pytest.raises(ConfigError, match="pip install 'ttd-gym\\[ray\\]'"):
+        evaluate(POLICIES, small_grid(1), executor="ray", out=tmp_path, progress=False, runner=fake_runner)
+    assert json.loads((tmp_path / "run.json").read_text())["status"] == "error"
+
+
+def test_interrupted_status_and_sessions_in_run_json(tmp_path):
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(
+            POLICIES, small_grid(2), out=tmp_path, executor="serial", progress=False,
+            env_kwargs={"interrupt_at": 1}, runner=fake_runner, metadata={"crowds_per_condition": 2},
+        )
+    assert json.loads((tmp_path / "run.json").read_text())["status"] == "interrupted"
+    evaluate(POLICIES, small_grid(2), out=tmp_path, executor="serial", progress=False, runner=fake_runner)
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["status"] == "complete" and len(run["sessions"]) == 2
+    assert run["sessions"][1]["resumed_with"] == len(load_results(tmp_path)) - run["completed_this_session"]
+    assert run["elapsed_s"] == pytest.approx(sum(x["elapsed_s"] for x in run["sessions"]))
 
 
 def test_mapping_labels_name_the_policies():
