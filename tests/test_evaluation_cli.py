@@ -119,3 +119,23 @@ def test_subcommands_can_be_registered_lazily_and_eagerly(monkeypatch, capsys):
 
 def _lazy_builder(parser):
     return lambda args: 7
+
+
+def test_cli_interrupt_exits_130_and_says_how_to_resume(monkeypatch, tmp_path, capsys):
+    import evaluation.harness
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(evaluation.harness, "evaluate", interrupted)
+    assert main(["evaluate", "-k", "1", "--out", str(tmp_path), "--no-progress"]) == 130
+    assert "rerun the same command to resume" in capsys.readouterr().err
+
+
+def test_paper_preset_episode_caps_ttd_at_its_16_s_horizon():
+    from evaluation.episode import run_episode
+
+    row = run_episode("mpc_ttd", grid((8,), (0.0,), (0.0,), 1)[0], preset="paper", env_kwargs={"max_time": 4.0})
+    assert row["preset"] == "paper" and row["episode_length"] <= 4
+    # nobody is in view during the first 4 s: every TTD is +inf, recorded as the horizon N T = 16 s
+    assert row["min_ttd"] == row["mean_ttd"] == 16.0
