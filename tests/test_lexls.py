@@ -144,6 +144,6 @@ def test_unknown_option_and_bad_x0() -> None:
 def test_solver_failure_is_raised_not_returned() -> None:
     p = LexProblem((Level.equality([[1.0], [1.0]], [0.0, 2.0]), Level.inequality([[1.0]], [0.5])))
     with pytest.raises(SolverError, match="proxqp failed"):
-        solve(p, "cascade", max_iter=1, eps_abs=1e-14)
+        solve(p, "cascade", qp_solver="proxqp", max_iter=1, eps_abs=1e-14)
     with pytest.raises(SolverError, match="daqp failed: exit flag"):
         solve(mpc_like(np.random.default_rng(0)), "daqp", iter_limit=2)

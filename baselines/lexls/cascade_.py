@@ -1,18 +1,35 @@
-"""Reference backend: the level-by-level cascade of Kanoun et al. (2011).
+"""Reference backend: the level-by-level cascade of Kanoun et al. (2011), solved exactly.
 
-Level ``k`` is one QP in ``(x, v)``::
+Level ``k`` is one strictly convex QP in ``(x, v)``::
 
-    minimise    sum_i (w_i v_i)^2 + reg N_k^2 ||x||^2          (reg tiny: numerical only)
+    minimise    sum_i (w_i v_i)^2 + reg N_k^2 ||x - c||^2
     subject to  lower_k <= A_k x - v <= upper_k          (this level, slack v free)
                 lower'_j <= A_j x <= upper'_j, j < k      (upper levels, hard)
 
-with ``N_k = max_i w_i ||a_i||``; its optimal ``v`` is exactly the rows' violation. Then level
-``k``'s rows are kept as hard rows with their bounds moved to include ``A_k x*`` and relaxed by
-``tol * (1 + |A_k x*|)``. A level whose rows the current ``x`` already satisfies has zero optimal
-violation and is skipped (no QP). Last, ``x`` is replaced by the minimum-norm point of the set kept
-from all levels (one QP in ``x`` alone) - the uniqueness rule shared with the daqp backend. The QPs are solved by ProxQP through proxsuite's own dense API,
-with capped iterations (``max_iter``; ProxQP can stall for seconds on an infeasible level), or by
-any qpsolvers backend named by ``qp_solver``.
+with ``N_k = max_i w_i ||a_i||``. The proximal term makes the Hessian positive definite (what an
+exact active-set solver such as quadprog needs); its bias is removed by *proximal-point
+iterations*: the QP is re-solved with the centre ``c`` moved to the last solution (``c = 0``
+first, so that ties go to the small-norm point) until ``x`` stops moving (``prox_tol``) or
+``prox_iter`` solves. At the fixed point the proximal term has zero gradient, so ``v`` is the
+exact optimal violation of the level (not ``reg``-biased).
+
+Kept set: the optimal violation vector of a weighted least-squares level is unique, so the
+minimisers of level ``k`` inside the kept set are exactly the points with rows inside
+``[min(lower, A x*), max(upper, A x*)]`` (Kanoun's rule). Those bounds are kept as hard rows,
+widened by ``tol * (1 + |A x*|)`` only so that the next QP's feasible set has an interior at the
+solver's rounding. That widening is the one remaining bias: a lower level can push an upper
+level's row by at most ``tol (1 + |a x|)``, i.e. change an upper level's cost by at most about
+``2 sum_i w_i^2 |v_i| tol (1 + |a_i x|)`` (reported per level in ``extras["tol_bound"]``).
+A level whose rows the current ``x`` already satisfies has zero optimal violation and is skipped.
+Last, ``x`` is replaced by the minimum-norm point of the kept set (the uniqueness rule shared
+with the daqp backend).
+
+QP solvers (``qp_solver``): ``"quadprog"`` (default; Goldfarb-Idnani dual active set, exact to
+rounding, called directly), ``"daqp"`` (DAQP's plain QP mode, an independent active-set code but
+the same library as the daqp backend), ``"proxqp"`` (proxsuite's dense API with capped
+iterations; an interior/ALM method: on MPC-size hierarchies it reports primal infeasibility on
+the thin kept bands or stops at ``max_iter``, so it is kept as an option, not the reference),
+or any other qpsolvers backend name.
 """
 
 from __future__ import annotations
@@ -30,37 +47,56 @@ from .solution import LexSolution, make_solution
 __all__ = ["solve_cascade", "OPTIONS"]
 
 #: Options accepted by :func:`solve_cascade` and their defaults.
-OPTIONS: dict[str, Any] = {"reg": 1e-12, "min_norm": True, "qp_solver": "proxqp", "max_iter": 2000, "eps_abs": 1e-10,
-                           "tol": 1e-9, "skip_tol": 1e-10, "snap": 1e-7}
+OPTIONS: dict[str, Any] = {"reg": 1e-8, "min_norm": True, "qp_solver": "quadprog", "max_iter": 2000,
+                           "eps_abs": 1e-10, "tol": 1e-10, "skip_tol": 1e-12, "prox_iter": 30,
+                           "prox_tol": 1e-13}
+
+Array = NDArray[np.float64]
 
 
-def _level_qp(n: int, A: NDArray[np.float64], lo: NDArray[np.float64], up: NDArray[np.float64],
-              w: NDArray[np.float64], reg: float, Ah: NDArray[np.float64], loh: NDArray[np.float64],
-              uph: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                                 NDArray[np.float64], NDArray[np.float64]]:
-    """Data ``(P, C, l, u)`` of level ``k``'s QP in ``z = (x, v)`` (cost ``0.5 z'Pz``)."""
+def _level_qp(n: int, A: Array, lo: Array, up: Array, w: Array, rho: float, centre: Array,
+              Ah: Array, loh: Array, uph: Array) -> tuple[Array, Array, Array, Array, Array]:
+    """Data ``(P, q, C, l, u)`` of level ``k``'s QP in ``z = (x, v)`` (cost ``0.5 z'Pz + q'z``)."""
     m = A.shape[0]
-    big_n = float(np.max(w * np.linalg.norm(A, axis=1), initial=0.0)) or 1.0
     P = np.zeros((n + m, n + m))
-    P[np.arange(n), np.arange(n)] = 2.0 * reg * big_n**2
+    P[np.arange(n), np.arange(n)] = 2.0 * rho
     P[np.arange(n, n + m), np.arange(n, n + m)] = 2.0 * w**2
+    q = np.zeros(n + m)
+    q[:n] = -2.0 * rho * centre
     C = np.zeros((m + Ah.shape[0], n + m))
     C[:m, :n] = A
     C[np.arange(m), n + np.arange(m)] = -1.0
     C[m:, :n] = Ah
-    return P, C, np.concatenate([lo, loh]), np.concatenate([up, uph])
+    return P, q, C, np.concatenate([lo, loh]), np.concatenate([up, uph])
 
 
-def _split(C: NDArray[np.float64], lo: NDArray[np.float64], up: NDArray[np.float64]) -> tuple[
-        NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
-        NDArray[np.float64]]:
+def _split(C: Array, lo: Array, up: Array) -> tuple[Array, Array, Array, Array, Array]:
     """Split rows into equalities ``(E, b)`` (``lo == up``) and two-sided rows ``(G, gl, gu)``."""
     eq = lo == up
     return C[eq], up[eq], C[~eq], lo[~eq], up[~eq]
 
 
-def _solve_proxqp(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray[np.float64],
-                  up: NDArray[np.float64], max_iter: int, eps_abs: float) -> tuple[NDArray[np.float64], int]:
+def _solve_quadprog(P: Array, q: Array, C: Array, lo: Array, up: Array) -> tuple[Array, int]:
+    """One strictly convex QP with quadprog (``min 0.5 z'Pz + q'z``, ``lo <= C z <= up``)."""
+    import quadprog  # local: importing the package must not need the solver
+
+    E, b, G, gl, gu = _split(C, lo, up)
+    hi = np.isfinite(gu)
+    lw = np.isfinite(gl)
+    Ct = np.vstack([E, G[lw], -G[hi]]).T
+    bb = np.concatenate([b, gl[lw], -gu[hi]])
+    try:
+        z, _f, _xu, iters, _lag, _act = quadprog.solve_qp(P, -q, Ct if bb.size else None,
+                                                          bb if bb.size else None, E.shape[0])
+    except Exception as exc:  # foreign errors (ValueError "inconsistent") re-raised as ours
+        raise SolverError(f"quadprog failed on a level QP: {exc}") from exc
+    if not np.all(np.isfinite(z)):
+        raise SolverError("quadprog returned a non-finite point")
+    return np.asarray(z), int(iters[0])
+
+
+def _solve_proxqp(P: Array, q: Array, C: Array, lo: Array, up: Array, max_iter: int,
+                  eps_abs: float) -> tuple[Array, int]:
     import proxsuite  # local: importing the package must not need the solver
 
     nz = P.shape[0]
@@ -77,7 +113,7 @@ def _solve_proxqp(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray[np
             qp.settings.max_iter = max_iter
             qp.settings.verbose = False
             qp.settings.primal_infeasibility_solving = closest
-            qp.init(P, np.zeros(nz), E if E.size else None, b if E.size else None,
+            qp.init(P, q, E if E.size else None, b if E.size else None,
                     G if G.size else None, gl if G.size else None, gu if G.size else None)
             qp.solve()
         except Exception as exc:  # foreign errors re-raised as ours
@@ -96,17 +132,17 @@ def _solve_proxqp(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray[np
                       f"max_iter = {max_iter})")
 
 
-def _solve_daqp_qp(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray[np.float64],
-                   up: NDArray[np.float64], max_iter: int) -> tuple[NDArray[np.float64], int]:
-    """One level QP with DAQP's plain (non-hierarchical) QP mode; ``f=None`` avoids exit flag -8.
+def _solve_daqp_qp(P: Array, q: Array, C: Array, lo: Array, up: Array,
+                   max_iter: int) -> tuple[Array, int]:
+    """One level QP with DAQP's plain (non-hierarchical) QP mode; ``f=None`` when ``q = 0``.
 
-    (qpsolvers always passes a linear term, which DAQP rejects when it is zero.)
+    (qpsolvers always passes a linear term, which DAQP rejects when it is zero: exit flag -8.)
     """
     import daqp  # local: importing the package must not need the solver
 
     try:
-        z, _f, flag, info = daqp.solve(P, None, C, np.minimum(up, 1e30), np.maximum(lo, -1e30),
-                                       iter_limit=max_iter)
+        z, _f, flag, info = daqp.solve(P, q if np.any(q) else None, C, np.minimum(up, 1e30),
+                                       np.maximum(lo, -1e30), iter_limit=max_iter)
     except Exception as exc:  # foreign errors re-raised as ours
         raise SolverError(f"daqp raised {type(exc).__name__}: {exc}") from exc
     if flag != 1 or not np.all(np.isfinite(z)):
@@ -115,9 +151,8 @@ def _solve_daqp_qp(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray[n
     return np.asarray(z), int(info["iterations"])
 
 
-def _solve_qpsolvers(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray[np.float64],
-                     up: NDArray[np.float64], solver: str, max_iter: int,
-                     eps_abs: float) -> tuple[NDArray[np.float64], int]:
+def _solve_qpsolvers(P: Array, q: Array, C: Array, lo: Array, up: Array, solver: str,
+                     max_iter: int, eps_abs: float) -> tuple[Array, int]:
     import qpsolvers  # local: importing the package must not need the solver
 
     E, b, Cg, gl, gu = _split(C, lo, up)
@@ -126,11 +161,9 @@ def _solve_qpsolvers(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray
     G = np.vstack([Cg[hi_rows], -Cg[lo_rows]])
     h = np.concatenate([gu[hi_rows], -gl[lo_rows]])
     kwargs: dict[str, Any] = {}
-    if solver == "proxqp":
-        kwargs = {"eps_abs": eps_abs, "eps_rel": 0.0, "max_iter": max_iter}
-    elif solver == "daqp":
-        kwargs = {"iter_limit": max_iter}
-    qp = qpsolvers.Problem(P, np.zeros(P.shape[0]), G if G.size else None, h if G.size else None,
+    if solver == "clarabel":
+        kwargs = {"max_iter": max_iter}
+    qp = qpsolvers.Problem(P, q, G if G.size else None, h if G.size else None,
                            E if E.size else None, b if E.size else None)
     try:
         sol = qpsolvers.solve_problem(qp, solver=solver, **kwargs)
@@ -138,16 +171,7 @@ def _solve_qpsolvers(P: NDArray[np.float64], C: NDArray[np.float64], lo: NDArray
         raise SolverError(f"qpsolvers/{solver} raised {type(exc).__name__}: {exc}") from exc
     if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
         raise SolverError(f"qpsolvers/{solver} found no solution of a level QP")
-    iters = 0
-    for key in ("iter", "iterations"):
-        val = sol.extras.get(key) if isinstance(sol.extras, dict) else None
-        if val is None:
-            info = sol.extras.get("info") if isinstance(sol.extras, dict) else None
-            val = info.get(key) if isinstance(info, dict) else getattr(info, key, None)
-        if isinstance(val, (int, np.integer)):
-            iters = int(val)
-            break
-    return np.asarray(sol.x, dtype=np.float64), iters
+    return np.asarray(sol.x, dtype=np.float64), 0
 
 
 def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
@@ -161,31 +185,36 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     x0 : ndarray, optional
         Ignored (accepted for interface symmetry); the cascade starts at ``x = 0``, the
         minimum-norm point, so that its skipped levels agree with the tie-break rule.
-    reg : float, default 1e-12
-        Relative Tikhonov weight (``reg * N_k^2 * ||x||^2`` on level ``k``), a numerical
-        regularisation only (it biases each level's cost by about ``reg``).
+    reg : float, default 1e-8
+        Relative weight of the proximal term (``reg * N_k^2 * ||x - c||^2`` on level ``k``). It
+        makes the QP strictly convex; proximal-point iterations remove its bias, so it changes
+        the speed of convergence, not the answer. Must be > 0 for quadprog.
     min_norm : bool, default True
         Finish with the minimum-norm ``x`` of the set kept from all levels (the uniqueness rule).
-    qp_solver : str, default "proxqp"
-        ``"proxqp"`` uses proxsuite's dense API directly, ``"daqp"`` DAQP's plain QP mode directly
-        (qpsolvers' wrapper passes a zero linear term, which DAQP rejects); any other name goes
-        through ``qpsolvers.solve_problem(..., solver=qp_solver)``.
+    qp_solver : str, default "quadprog"
+        ``"quadprog"`` (called directly), ``"proxqp"`` (proxsuite's dense API, ``max_iter`` and
+        ``eps_abs`` apply), ``"daqp"`` (DAQP's plain QP mode); any other name goes through
+        ``qpsolvers.solve_problem(..., solver=qp_solver)``.
     max_iter : int, default 2000
-        Iteration cap per QP.
+        Iteration cap per QP (proxqp, daqp).
     eps_abs : float, default 1e-10
         ProxQP's absolute accuracy.
-    tol : float, default 1e-9
-        Relative relaxation of the bounds kept from solved levels.
-    snap : float, default 1e-7
-        A row whose violation after its level's QP is below ``snap * (1 + |a_i x|)`` keeps its own
-        bounds (that violation is the bias of ``reg``, not a conflict).
-    skip_tol : float, default 1e-10
+    tol : float, default 1e-10
+        Relative widening of the bounds kept from solved levels (the only bias; see the module).
+    skip_tol : float, default 1e-12
         A level is skipped when every row's violation at the current ``x`` is below
         ``skip_tol * (1 + |a_i x|)``.
+    prox_iter : int, default 30
+        Most proximal-point solves per level.
+    prox_tol : float, default 1e-13
+        Proximal iterations stop when ``||x_new - x_old||_inf <= prox_tol * (1 + ||x||_inf)``.
 
     Returns
     -------
     LexSolution
+        ``extras``: ``qp_solver``, ``skipped_levels``, ``prox_solves`` (QPs per level) and
+        ``tol_bound`` (per level, the bound on how much the kept-band widening can change that
+        level's cost).
 
     Raises
     ------
@@ -196,64 +225,93 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     if not (np.isfinite(reg) and reg >= 0):
         raise ProblemError(f"option reg = {reg!r} must be finite and >= 0")
     solver = str(options["qp_solver"])
-    if solver != "proxqp":
+    if solver not in ("proxqp", "quadprog", "daqp"):
         import qpsolvers
 
         if solver not in qpsolvers.available_solvers:
             raise SolverError(f"qp_solver {solver!r} is not installed; qpsolvers has "
                               f"{sorted(qpsolvers.available_solvers)}")
+    if solver == "quadprog" and reg <= 0:
+        raise ProblemError("qp_solver 'quadprog' needs reg > 0 (a positive definite Hessian)")
     max_iter = int(options["max_iter"])
     eps_abs = float(options["eps_abs"])
     tol = float(options["tol"])
     skip_tol = float(options["skip_tol"])
-    snap = float(options["snap"])
-    direct = solver == "proxqp"
-    thin_eq = direct
+    prox_iter = max(1, int(options["prox_iter"]))
+    prox_tol = float(options["prox_tol"])
+
+    def qp(P: Array, q: Array, C: Array, lo: Array, up: Array) -> tuple[Array, int]:
+        if solver == "quadprog":
+            return _solve_quadprog(P, q, C, lo, up)
+        if solver == "proxqp":
+            return _solve_proxqp(P, q, C, lo, up, max_iter, eps_abs)
+        if solver == "daqp":
+            return _solve_daqp_qp(P, q, C, lo, up, max_iter)
+        return _solve_qpsolvers(P, q, C, lo, up, solver, max_iter, eps_abs)
+
     t0 = time.perf_counter()
     n = problem.n
     x = np.zeros(n)
-    Ah = np.zeros((0, n))
-    loh = np.zeros(0)
-    uph = np.zeros(0)
+    kept_ax: list[Array] = []  # A_j x* of every solved level j (its kept bounds' anchor)
+    tol_k = tol  # current widening; raised tenfold (to at most tol_max) when a QP fails
+    tol_max = max(tol, 1e-7)
+
+    def kept(t: float) -> tuple[Array, Array, Array]:
+        levs = problem.levels[: len(kept_ax)]
+        if not levs:
+            return np.zeros((0, n)), np.zeros(0), np.zeros(0)
+        s = [t * (1.0 + np.abs(a)) for a in kept_ax]
+        return (np.vstack([lev.A for lev in levs]),
+                np.concatenate([np.minimum(lev.lower, a) - d for lev, a, d in zip(levs, kept_ax, s)]),
+                np.concatenate([np.maximum(lev.upper, a) + d for lev, a, d in zip(levs, kept_ax, s)]))
+
+    def qp_widening(build: Any) -> tuple[Array, int]:
+        nonlocal tol_k
+        while True:
+            try:
+                return qp(*build(*kept(tol_k)))
+            except SolverError:
+                if tol_k * 10.0 > tol_max * (1.0 + 1e-12):
+                    raise
+                tol_k *= 10.0
+
     iterations = 0
     skipped: list[int] = []
+    prox_solves: list[int] = []
     for k, lev in enumerate(problem.levels):
         w = lev.weights if lev.weights is not None else np.ones(lev.m)
         ax = lev.A @ x
         v = ax - np.clip(ax, lev.lower, lev.upper)
+        solves = 0
         if np.all(np.abs(v) <= skip_tol * (1.0 + np.abs(ax))):
             skipped.append(k)
         else:
-            P, C, lo, up = _level_qp(n, lev.A, lev.lower, lev.upper, w, reg, Ah, loh, uph)
-            if direct:
-                z, it = _solve_proxqp(P, C, lo, up, max_iter, eps_abs)
-            elif solver == "daqp":
-                z, it = _solve_daqp_qp(P, C, lo, up, max_iter)
-            else:
-                z, it = _solve_qpsolvers(P, C, lo, up, solver, max_iter, eps_abs)
-            iterations += it
-            x = z[:n]
+            rho = reg * (float(np.max(w * np.linalg.norm(lev.A, axis=1), initial=0.0)) or 1.0) ** 2
+            centre = np.zeros(n)
+            while solves < prox_iter:
+                c_ = centre
+                z, it = qp_widening(lambda Ah, loh, uph: _level_qp(
+                    n, lev.A, lev.lower, lev.upper, w, rho, c_, Ah, loh, uph))
+                iterations += it
+                solves += 1
+                x = z[:n]
+                step = float(np.max(np.abs(x - centre), initial=0.0))
+                centre = x
+                if step <= prox_tol * (1.0 + float(np.max(np.abs(x), initial=0.0))):
+                    break
             ax = lev.A @ x
-        # keep the level: bounds moved to include A x*, relaxed by tol; equality rows stay
-        # equalities (moved to A x*), as thin bands make ProxQP's infeasibility test misfire
-        slack = tol * (1.0 + np.abs(ax))
-        # rows violated only by the regularisation's bias keep their own bounds
-        v = ax - np.clip(ax, lev.lower, lev.upper)
-        ax = np.where(np.abs(v) <= snap * (1.0 + np.abs(ax)), ax - v, ax)
-        is_eq = (lev.lower == lev.upper) & (np.abs(lev.violation(x)) == 0.0) if thin_eq else \
-            np.zeros(lev.m, dtype=bool)
-        Ah = np.vstack([Ah, lev.A])
-        loh = np.concatenate([loh, np.where(is_eq, ax, np.minimum(lev.lower, ax) - slack)])
-        uph = np.concatenate([uph, np.where(is_eq, ax, np.maximum(lev.upper, ax) + slack)])
+        prox_solves.append(solves)
+        kept_ax.append(ax)  # keep the level (Kanoun): bounds moved to include A x*
     if options["min_norm"] and len(skipped) < len(problem):
-        P = 2.0 * np.eye(n)
-        if direct:
-            x, it = _solve_proxqp(P, Ah, loh, uph, max_iter, eps_abs)
-        elif solver == "daqp":
-            x, it = _solve_daqp_qp(P, Ah, loh, uph, max_iter)
-        else:
-            x, it = _solve_qpsolvers(P, Ah, loh, uph, solver, max_iter, eps_abs)
+        x, it = qp_widening(lambda Ah, loh, uph: (2.0 * np.eye(n), np.zeros(n), Ah, loh, uph))
         iterations += it
+    tol_bound = []
+    for lev, a in zip(problem.levels, kept_ax):
+        d = tol_k * (1.0 + np.abs(a))
+        v = a - np.clip(a, lev.lower, lev.upper)
+        tol_bound.append(float(np.sum(lev.weights**2 * (2.0 * np.abs(v) + d) * d)))  # type: ignore[operator]
     elapsed = time.perf_counter() - t0
     return make_solution(problem, x, status="optimal", iterations=iterations, solve_time=elapsed,
-                         backend="cascade", extras={"qp_solver": solver, "skipped_levels": skipped})
+                         backend="cascade", extras={"qp_solver": solver, "skipped_levels": skipped,
+                                                    "prox_solves": prox_solves, "tol_used": tol_k,
+                                                    "tol_bound": np.array(tol_bound)})
