@@ -49,6 +49,7 @@ class MPCController:
         retry_solver: str | None = "cascade",
         velocity_weight: float = 0.5,
         cop_weight: float = 150.0,
+        collision_margin: float = 0.01,
         tolerance: float = 1e-3,
     ) -> None:
         self._hierarchy_spec = hierarchy
@@ -58,6 +59,7 @@ class MPCController:
         self.velocity_weight = check_positive("velocity_weight", velocity_weight)
         self.cop_weight = check_positive("cop_weight", cop_weight)
         self.tolerance = check_positive("tolerance", tolerance)
+        self.collision_margin = check_positive("collision_margin", collision_margin)
         self.name = hierarchy.name if isinstance(hierarchy, Hierarchy) else hierarchy(1).name
         self._model: MPCModel | None = None
         self._plan: Plan | None = None
@@ -72,6 +74,7 @@ class MPCController:
             discretisation,
             velocity_weight=self.velocity_weight,
             cop_weight=self.cop_weight,
+            collision_margin=self.collision_margin,
         )
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)

@@ -15,6 +15,11 @@ stop condition ``d_N = 0`` (capture point on the CoP at ``t_N``, i.e. ``xi_dot =
 ``fine``. Then ``c = p + (d + e) / 2``, ``c_dot = w (d - e) / 2`` and ``c_ddot = w^2 (c - p)``. The
 predicted CoM is exact whenever (S) holds, which level 1 of both hierarchies imposes.
 
+The linearised collision rows keep ``collision_margin`` (1 cm) beyond the separation distance of
+eq. (9): a plan accepted within the solver's and the controller's tolerances (up to 1 mm), or a
+fast crossing between two instants (a chord of the separation circle: 3 mm for 0.15 m of relative
+motion per interval), would otherwise graze the true person.
+
 Block ``"stop"`` is the paper's (S), ``xi_dot_N = 0`` (0-step capturable: the capture point rests
 on the CoP, the CoM still converging to it). Block ``"rest"`` is ``c_dot_N = 0``: with (S) the
 robot is then at rest at ``t_N`` (``c = xi = p``), what passive safety's "at rest when a collision
@@ -87,8 +92,10 @@ class MPCModel:
         *,
         velocity_weight: float = 0.5,
         cop_weight: float = 150.0,
+        collision_margin: float = 0.01,
     ) -> None:
         self.robot = robot
+        self.collision_margin = collision_margin
         self.discretisation = discretisation
         self.gait = Gait(discretisation)
         self.velocity_weight = velocity_weight
@@ -263,7 +270,7 @@ class MPCModel:
         if P:
             times = state.time + self.period * np.arange(1, N + 1)
             centres, radii = zones.at(times)  # (N, P, 2), (N, P)
-            sigma = robot.radius + radii  # (N, P)
+            sigma = robot.radius + radii + self.collision_margin  # (N, P)
             normal = predicted_com[1:, None, :] - centres  # (N, P, 2)
             dist = np.linalg.norm(normal, axis=-1)
             bad = dist < 1e-9
