@@ -11,11 +11,22 @@ module corrects both exactly:
   with ``||a_i||^2 + c_i^2 = (N_k / w_i)^2`` (``N_k = max_i w_i ||a_i||``). As ``z = 0`` the
   feasible set and the violations do not change, but DAQP's normalised slack becomes
   ``w_i v_i / N_k``: the level's cost is exactly ``sum (w_i v_i)^2`` up to a constant.
-* The tie-break: DAQP's soft slack enters as ``rho * s_hat`` with ``||s_hat||^2`` penalised next
-  to ``||x||^2`` (``rho = 1e-8``, fixed inside DAQP), so each level trades its cost against
-  ``||x||^2`` at a relative ``rho^2 = 1e-16``: DAQP returns the exact lexicographic optimum (to
-  rounding) and, among the optima, the minimum-norm ``x`` - the uniqueness rule the cascade
-  implements with its final minimum-norm QP.
+* The tie-break: DAQP's soft slack enters as ``rho_soft * s_hat`` with ``||s_hat||^2`` penalised
+  next to ``||x||^2`` (``rho_soft`` is a setting, 1e-6 in daqp 0.11's Python defaults), so each
+  level trades its cost against ``||x||^2`` at a relative ``rho_soft^2 = 1e-12``: DAQP returns the
+  lexicographic optimum and, among the optima, the (near) minimum-norm ``x``. Smaller
+  ``rho_soft`` (1e-10) or ``primal_tol`` (1e-11) make DAQP fail (exit flag 3) or grossly
+  suboptimal on MPC-size hierarchies (measured), so both stay at 1e-6 / 1e-9.
+
+Checked independently (tests/test_lexls.py): every level of DAQP's answer is the exact optimum
+(quadprog, upper levels held at DAQP's own point) to 1e-6 relative; what remains between the
+backends is the amplification, on ill-conditioned hierarchies, of tolerance-level (1e-9..1e-7
+relative) differences at upper levels into ~1e-6 differences lower down.
+
+Exit flag 3 (daqp >= 0.10, ``src/hierarchical.c``): one level's LDP failed (iteration limit,
+cycling, ...); DAQP restores ``x`` from before that level and returns 3, i.e. only a prefix of
+the hierarchy is solved. That is not a solution of the problem: raised as :class:`SolverError`
+(the MPC then falls back to its retry backend).
 
 Also: ``f=None`` (a zero linear term makes DAQP return exit flag -8), infinite bounds mapped to
 DAQP's ``1e30``, and every exit flag other than 1 (optimal) and 2 (optimal, soft constraints
@@ -36,10 +47,12 @@ from .solution import LexSolution, make_solution
 
 __all__ = ["solve_daqp", "DAQP_RHO_SOFT", "DAQP_EXIT_FLAGS", "OPTIONS"]
 
-DAQP_RHO_SOFT = 1e-8  # DAQP_HIQP_SOFT in DAQP's src/hierarchical.c (not settable)
+DAQP_RHO_SOFT = 1e-6  # daqp.solve(..., rho_soft=) default in daqp 0.11 (left as is)
 _DAQP_INF = 1e30
 #: Meaning of DAQP's exit flags (``daqp/include/constants.h``).
 DAQP_EXIT_FLAGS: dict[int, str] = {
+    3: "a level failed (iteration limit, cycling, ...); x is the point before that level, lower "
+       "levels unsolved",
     2: "soft optimal", 1: "optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
     -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set",
     -7: "time limit", -8: "zero linear term (pass f=None)", -9: "too many active constraints",
@@ -66,29 +79,30 @@ def build(problem: LexProblem) -> tuple[NDArray[np.float64], NDArray[np.float64]
         Cumulative row counts, one per non-empty level plus the ``z`` level.
     """
     n = problem.n
-    blocks = [np.eye(1, n + 1, n)]
-    ups = [np.zeros(1)]
-    los = [np.zeros(1)]
-    bps = [1]
-    for lev in problem.levels:
-        if lev.m == 0:
-            continue
-        w = lev.weights if lev.weights is not None else np.ones(lev.m)
-        rn = np.linalg.norm(lev.A, axis=1)
-        big_n = float(np.max(w * rn))
-        if big_n == 0.0:  # only zero rows: constant violation, any scale
-            big_n = 1.0
-        t = big_n / w  # target norm of each augmented row
-        c = np.sqrt(np.maximum(t * t - rn * rn, 0.0))
-        blk = np.empty((lev.m, n + 1))
-        blk[:, :n] = lev.A / t[:, None]
-        blk[:, n] = c / t
-        blocks.append(blk)
-        ups.append(np.minimum(lev.upper / t, _DAQP_INF))
-        los.append(np.maximum(lev.lower / t, -_DAQP_INF))
-        bps.append(bps[-1] + lev.m)
-    return (np.vstack(blocks), np.concatenate(ups), np.concatenate(los),
-            np.asarray(bps, dtype=np.intc))
+    levels = [lev for lev in problem.levels if lev.m]
+    sizes = np.fromiter((lev.m for lev in levels), dtype=np.intp, count=len(levels))
+    m = int(sizes.sum())
+    A = np.empty((1 + m, n + 1))
+    A[0, :n] = 0.0
+    A[0, n] = 1.0  # z = 0, its own first (hard) level
+    np.concatenate([lev.A for lev in levels], axis=0, out=A[1:, :n])
+    w = np.concatenate([lev.weights for lev in levels])  # type: ignore[misc]
+    up = np.empty(1 + m)
+    lo = np.empty(1 + m)
+    up[0] = lo[0] = 0.0
+    np.concatenate([lev.upper for lev in levels], out=up[1:])
+    np.concatenate([lev.lower for lev in levels], out=lo[1:])
+    rn = np.sqrt(np.einsum("ij,ij->i", A[1:, :n], A[1:, :n]))
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    big_n = np.maximum.reduceat(w * rn, starts) if m else np.zeros(0)
+    big_n[big_n == 0.0] = 1.0  # only zero rows: constant violation, any scale
+    t = np.repeat(big_n, sizes) / w  # target norm of each augmented row
+    A[1:, n] = np.sqrt(np.maximum(t * t - rn * rn, 0.0))
+    A[1:] /= t[:, None]
+    np.clip(up[1:] / t, None, _DAQP_INF, out=up[1:])
+    np.clip(lo[1:] / t, -_DAQP_INF, None, out=lo[1:])
+    bps = np.concatenate([[1], 1 + np.cumsum(sizes)]).astype(np.intc)
+    return A, up, lo, bps
 
 
 def solve_daqp(problem: LexProblem, x0: NDArray[np.float64] | None = None,
@@ -115,7 +129,8 @@ def solve_daqp(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     Raises
     ------
     SolverError
-        DAQP's exit flag is not 1 or 2, DAQP raised, or the result is not finite.
+        DAQP's exit flag is not 1 or 2 (3 = a level failed, only a prefix solved), DAQP raised,
+        or the result is not finite.
     """
     import daqp  # local: importing the package must not need the solver
 
@@ -123,7 +138,7 @@ def solve_daqp(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     A, up, lo, bp = build(problem)
     kwargs: dict[str, Any] = {"iter_limit": int(options["iter_limit"]),
                               "primal_tol": float(options["primal_tol"])}
-    if x0 is not None:
+    if x0 is not None:  # measured (bench/lexsolve.py --warm): no speed-up, see docs/solver.md
         kwargs["primal_start"] = np.append(np.asarray(x0, dtype=np.float64), 0.0)
     try:
         xa, _fval, flag, info = daqp.solve(None, None, A, up, lo, None, bp, **kwargs)
