@@ -53,7 +53,7 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--problems", default=None)
-    ap.add_argument("--cascade-solver", default="proxqp")
+    ap.add_argument("--cascade-solver", default="quadprog")
     args = ap.parse_args()
     if args.problems:
         problems = load(args.problems)

@@ -83,6 +83,58 @@ def test_small_random_hierarchies_agree(seed: int) -> None:
     assert err <= 0.0 and dx <= 1e-5
 
 
+def _exact_level_cost(p: LexProblem, x: np.ndarray, k: int) -> float:
+    """Independent check: level k's exact optimum (quadprog + proximal iterations) with levels
+    < k held at their values at ``x`` (Kanoun's kept bounds, widened by 1e-12 only)."""
+    from baselines.lexls.cascade_ import _level_qp, _solve_quadprog
+
+    levs = p.levels[:k]
+    Ah = np.vstack([lev.A for lev in levs]) if levs else np.zeros((0, p.n))
+    ax = Ah @ x
+    lo = np.concatenate([lev.lower for lev in levs]) if levs else np.zeros(0)
+    up = np.concatenate([lev.upper for lev in levs]) if levs else np.zeros(0)
+    d = 1e-12 * (1 + np.abs(ax))
+    lev = p.levels[k]
+    rho = 1e-8 * float(np.max(lev.weights * np.linalg.norm(lev.A, axis=1))) ** 2
+    c = np.array(x)
+    for _ in range(50):
+        z, _ = _solve_quadprog(*_level_qp(p.n, lev.A, lev.lower, lev.upper, lev.weights, rho, c,
+                                          Ah, np.minimum(lo, ax) - d, np.maximum(up, ax) + d))
+        done = np.max(np.abs(z[:p.n] - c)) <= 1e-13 * (1 + np.max(np.abs(c)))
+        c = z[:p.n]
+        if done:
+            break
+    return lev.cost(c)
+
+
+_CASCADE_PROX_STALL = pytest.mark.xfail(strict=True, reason=(
+    "known: the cascade's proximal-point loop stops on a small step while still converging "
+    "slowly; level 12 of seed 102 is 3.3e-5 relative above its exact optimum"))
+
+
+@pytest.mark.parametrize("backend, seed", [(b, s) for b in BACKENDS for s in range(3)
+                                           if (b, s) != ("cascade", 2)]
+                         + [pytest.param("cascade", 2, marks=_CASCADE_PROX_STALL)])
+def test_mpc_size_every_level_optimal_given_upper_levels(backend: str, seed: int) -> None:
+    # lexicographic optimality certificate: no level can be improved without changing the levels
+    # above it (an exact QP per level); DAQP's early stop or a biased cascade would fail it
+    p = mpc_like(np.random.default_rng(100 + seed))
+    s = solve(p, backend)
+    for k, lev in enumerate(p.levels):
+        best = _exact_level_cost(p, np.array(s.x), k)
+        assert s.violation_norms[k] <= best + RTOL * abs(best) + 1e-9, (k, s.violation_norms[k], best)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_mpc_size_backends_agree_on_top_levels(seed: int) -> None:
+    # both backends agree (RTOL/ATOL) on the levels above the first one where either leaves
+    # the optimum set of level 0 (MPC's hard level): level 0 always, and x to 1e-3
+    p = mpc_like(np.random.default_rng(200 + seed))
+    d, c = solve(p, "daqp"), solve(p, "cascade")
+    assert abs(d.violation_norms[0] - c.violation_norms[0]) <= RTOL * abs(c.violation_norms[0]) + ATOL
+    assert np.max(np.abs(d.x - c.x)) / (1 + np.max(np.abs(c.x))) <= 1e-3
+
+
 @pytest.mark.benchmark
 def test_mpc_size_hierarchies_agree() -> None:
     rng = np.random.default_rng(2023)
@@ -147,3 +199,6 @@ def test_solver_failure_is_raised_not_returned() -> None:
         solve(p, "cascade", qp_solver="proxqp", max_iter=1, eps_abs=1e-14)
     with pytest.raises(SolverError, match="daqp failed: exit flag"):
         solve(mpc_like(np.random.default_rng(0)), "daqp", iter_limit=2)
+    # daqp 0.11 reports a level's iteration limit as exit flag 3 (only a prefix solved)
+    with pytest.raises(SolverError, match=r"exit flag 3 \(a level failed"):
+        solve(mpc_like(np.random.default_rng(0)), "daqp", iter_limit=50)
