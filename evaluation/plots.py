@@ -88,6 +88,7 @@ def _bars(table: pd.DataFrame, column: str, xlabel: str, ax) -> None:
         sub = table.xs(policy, level="policy").reindex(levels)
         rate = sub["rate"].to_numpy(dtype=float)
         err = np.vstack([rate - sub["ci_low"].to_numpy(dtype=float), sub["ci_high"].to_numpy(dtype=float) - rate])
+        err = np.clip(err, 0.0, None)  # a 0 % or 100 % rate's interval end can round past the rate
         ax.bar(x + (i - (len(policies) - 1) / 2) * width, rate, width, yerr=err, capsize=3, label=policy)
     ax.set_xticks(x, [f"{v:g}" for v in levels])
     ax.set_xlabel(xlabel)
