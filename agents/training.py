@@ -174,6 +174,7 @@ def train(
     if deterministic:
         torch.set_num_threads(1)
     vec_env: Any = None
+    logger: Any = None
     try:
         set_random_seed(seed)
         vec_cls = DummyVecEnv if n_envs == 1 else SubprocVecEnv
@@ -181,7 +182,8 @@ def train(
         vec_env = VecMonitor(vec_cls([factory] * n_envs, **vec_kwargs), filename=str(out / "monitor.csv"), info_keywords=("collision",))
         vec_env.seed(seed)
         model = algo_class(algo)("MlpPolicy", vec_env, seed=seed, device="cpu", policy_kwargs=pol_kw or None, verbose=verbose, **alg_kw)
-        model.set_logger(configure(str(out / "tb"), ["tensorboard", "csv"]))
+        logger = configure(str(out / "tb"), ["tensorboard", "csv"])
+        model.set_logger(logger)
 
         run_name = name or f"{algo}_{controller}"
         meta: dict[str, Any] = {
@@ -226,6 +228,8 @@ def train(
         seconds = time.perf_counter() - start
         model.save(out / "model.zip")
     finally:
+        if logger is not None:
+            logger.close()  # its progress.csv and TensorBoard files
         if vec_env is not None:
             vec_env.close()
         torch.set_num_threads(threads)

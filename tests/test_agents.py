@@ -268,3 +268,17 @@ def test_training_curve_from_saved_records(ppo_run: agents.TrainedPolicy, tmp_pa
     assert len(pd.read_csv(csv_path)) == len(monitor) and png_path.stat().st_size > 1000
     with pytest.raises(ModelLoadError, match="no training record"):
         training_curve(tmp_path)
+
+
+def test_training_closes_its_log_files(tmp_path):
+    """The SB3 logger's progress.csv / TensorBoard files are closed when train() returns."""
+    import gc
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        agents.train(algo="ppo", timesteps=64, n_envs=1, out=tmp_path / "run", env_kwargs={"max_time": 0.5},
+                     policy_kwargs={"net_arch": [8]}, eval_every=10**9, eval_episodes=1, progress=False,
+                     algo_kwargs={"n_steps": 32, "batch_size": 32})
+        gc.collect()
+    assert [str(w.message) for w in caught if issubclass(w.category, ResourceWarning)] == []
