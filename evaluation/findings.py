@@ -69,6 +69,19 @@ def _collided(df: pd.DataFrame, policy: str, column: str) -> np.ndarray:
     return np.sort(sub[column].to_numpy(dtype=float))
 
 
+def _collided_pair(
+    df: pd.DataFrame, ps: str, ttd: str, column: str, number: int, claim: str
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Finding | None]:
+    """``column`` over each policy's collisions, their counts, and the not-applicable Finding
+    when either policy has fewer than ``MIN_COLLISIONS`` collisions (else None)."""
+    a, b = _collided(df, ps, column), _collided(df, ttd, column)
+    numbers: dict[str, Any] = {f"{ps}_collisions": int(len(a)), f"{ttd}_collisions": int(len(b))}
+    too_few = None
+    if min(len(a), len(b)) < MIN_COLLISIONS:
+        too_few = Finding(number, claim, NOT_APPLICABLE, f"fewer than {MIN_COLLISIONS} collisions for a policy", numbers)
+    return a, b, numbers, too_few
+
+
 def _missing(df: pd.DataFrame, number: int, claim: str, policies: tuple[str, ...]) -> Finding | None:
     absent = [p for p in policies if p not in set(df["policy"])]
     if absent:
@@ -117,11 +130,9 @@ def finding_2(df: pd.DataFrame, ps: str = "mpc_ps", ttd: str = "mpc_ttd") -> Fin
     missing = _missing(df, 2, claim, (ps, ttd))
     if missing:
         return missing
-    t_ps = _collided(df, ps, "collision_time")
-    t_ttd = _collided(df, ttd, "collision_time")
-    numbers: dict[str, Any] = {f"{ps}_collisions": int(len(t_ps)), f"{ttd}_collisions": int(len(t_ttd))}
-    if min(len(t_ps), len(t_ttd)) < MIN_COLLISIONS:
-        return Finding(2, claim, NOT_APPLICABLE, f"fewer than {MIN_COLLISIONS} collisions for a policy", numbers)
+    t_ps, t_ttd, numbers, too_few = _collided_pair(df, ps, ttd, "collision_time", 2, claim)
+    if too_few:
+        return too_few
     q_ps = np.quantile(t_ps, [0.25, 0.5, 0.75])
     q_ttd = np.quantile(t_ttd, [0.25, 0.5, 0.75])
     numbers[f"{ps}_quartiles_s"] = [round(float(v), 4) for v in q_ps]
@@ -195,11 +206,9 @@ def finding_4(df: pd.DataFrame, ps: str = "mpc_ps", ttd: str = "mpc_ttd") -> Fin
     missing = _missing(df, 4, claim, (ps, ttd))
     if missing:
         return missing
-    v_ps = _collided(df, ps, "relative_velocity")
-    v_ttd = _collided(df, ttd, "relative_velocity")
-    numbers: dict[str, Any] = {f"{ps}_collisions": int(len(v_ps)), f"{ttd}_collisions": int(len(v_ttd))}
-    if min(len(v_ps), len(v_ttd)) < MIN_COLLISIONS:
-        return Finding(4, claim, NOT_APPLICABLE, f"fewer than {MIN_COLLISIONS} collisions for a policy", numbers)
+    v_ps, v_ttd, numbers, too_few = _collided_pair(df, ps, ttd, "relative_velocity", 4, claim)
+    if too_few:
+        return too_few
     ps_below = float(np.mean(v_ps < PEOPLE_SPEED_MARGIN))
     ttd_above = float(np.mean(v_ttd >= PEOPLE_SPEED_MARGIN))
     median_ps = float(np.median(v_ps))

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from mpc_helpers import closed_loop
 
 import baselines
 from baselines.mpc.model import MPCModel, _hull_of_boxes
 from baselines.strategies import mpc_ps, mpc_ttd
-from mpc_helpers import closed_loop
-from ttd_gym.config import RobotConfig, preset
+from ttd_gym.config import PerceptionConfig, RobotConfig, preset
 from ttd_gym.crowd import Crowd
 from ttd_gym.errors import ConfigError
 from ttd_gym.perception import perceive
-from ttd_gym.config import PerceptionConfig
 from ttd_gym.robot.gait import Gait
 from ttd_gym.robot.plant import Plant, RobotState
 from ttd_gym.zones import DangerZones
@@ -27,7 +26,7 @@ def _check_regions(run, preset_name, tol=1e-6):
     gait = Gait(disc)
     hcop = np.array(ROBOT.cop_half_size)
     hcom = np.array(ROBOT.com_half_size)
-    for before, after, interval in zip(run.states[:-1], run.states[1:], run.intervals):
+    for before, after, interval in zip(run.states[:-1], run.states[1:], run.intervals, strict=True):
         g = before.phase
         advanced = after.phase == g + 1
         t = np.linspace(interval.start, interval.end, int(round(disc.period / 0.01)) + 1)
@@ -37,17 +36,13 @@ def _check_regions(run, preset_name, tol=1e-6):
         if j < 0:
             normals, offsets = _hull_of_boxes(before.feet, ROBOT.cop_half_size)
             assert np.all(cop @ normals.T <= offsets + tol)
-            centre = before.feet.mean(axis=0)
-            # the next instant may already be on the first stance foot (inside the hull)
         elif advanced and gait.is_transfer(g):
             feet = np.array([before.feet[gait.side(j)], after.feet[gait.side(j + 1)]])
             normals, offsets = _hull_of_boxes(feet, ROBOT.cop_half_size)
             assert np.all(cop @ normals.T <= offsets + tol)
-            centre = None
         else:
             foot = before.feet[gait.side(j)]
             assert np.all(np.abs(cop - foot) <= hcop + tol), (g, np.abs(cop - foot).max(axis=0))
-            centre = foot
         # CoM box around the support of each sampling instant (both ends of the interval)
         for state, pos in ((before, com[0]), (after, com[-1])):
             jj = int(gait.foot_index(state.phase))
@@ -60,7 +55,6 @@ def _check_regions(run, preset_name, tol=1e-6):
             assert ROBOT.step_x[0] - tol <= dx <= ROBOT.step_x[1] + tol
             lat = dy if gait.side(j + 1) == 0 else -dy
             assert ROBOT.step_y[0] - tol <= lat <= ROBOT.step_y[1] + tol
-        del centre
 
 
 @pytest.mark.parametrize("preset_name", ["fine", "paper"])
@@ -196,7 +190,7 @@ def test_same_seed_same_trajectory_bit_for_bit():
             for _ in range(2)]
     a, b = runs
     assert len(a.states) == len(b.states)
-    for sa, sb in zip(a.states, b.states):
+    for sa, sb in zip(a.states, b.states, strict=True):
         assert sa == sb
 
 

@@ -64,7 +64,7 @@ class Hierarchy:
     def level_names(self, horizon: int) -> tuple[str, ...]:
         """A readable name per level (e.g. ``"walking+collision+stop"``, ``"collision@3"``)."""
         names = []
-        for level, expanded in zip(self.levels, self.expand(horizon)):
+        for level, expanded in zip(self.levels, self.expand(horizon), strict=True):
             names.append("+".join(level) if len(expanded) > 1 or level != expanded else expanded[0])
         return tuple(names)
 

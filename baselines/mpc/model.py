@@ -118,7 +118,6 @@ class MPCModel:
         self.Mc = eye + 0.5 * (d_map + e_map)
         self.Mv = 0.5 * w * (d_map - e_map)
         self.stop_row = d_map[0]  # d_0 = stop_row @ P  when (S) holds
-        self.d_map, self.e_map = d_map, e_map
 
     # ------------------------------------------------------------------ helpers
     def support(self, state: RobotState) -> Support:
