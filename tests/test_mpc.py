@@ -94,24 +94,85 @@ def _wall(x0=4.5, speed=-0.5):
     return Crowd.from_people([[x0, y] for y in ys], [[speed, 0.0]] * len(ys), radius=0.5)
 
 
-def test_passive_safety_robot_at_rest_at_unavoidable_contact_paper_preset():
-    # the wall is in the field of view from the start (the first plan already knows it)
-    run = closed_loop(mpc_ps(), "paper", crowd=_wall(x0=3.9), seconds=20.0)
+@pytest.mark.parametrize(
+    "preset_name, x0, speed",
+    [("fine", 3.9, -0.5), ("fine", 6.0, -0.8), ("fine", 4.5, -0.3), ("paper", 3.9, -0.5)],
+)
+def test_passive_safety_robot_at_rest_at_unavoidable_contact(preset_name, x0, speed):
+    """A wall of people walking at the robot must reach it; MPC_PS is at rest when it does.
+
+    In `paper` only a wall seen by the first plan: one that enters the field of view later makes
+    every 16 s passively safe plan infeasible (the robot cannot flee at the people's speed for
+    16 s), and the fallback follows the plan made before the wall was seen (measured: walls from
+    4.5 m at 0.3 m/s or 6 m at 0.8 m/s are hit at 0.47 and 0.55 m/s). Passive safety holds with
+    respect to what was perceived."""
+    run = closed_loop(mpc_ps(), preset_name, crowd=_wall(x0=x0, speed=speed), seconds=20.0)
     assert run.contact is not None, "a wall of people walking at the robot must reach it"
     assert run.contact.robot_speed < 0.05, run.contact
     assert any(s.fallback for s in run.steps)
 
 
-def test_passive_safety_fine_preset_contact_slower_than_the_people():
-    """With 1.6 s plans the robot is touched as its last safe plan ends: the capture point is at
-    rest there (S) but the CoM still converges to it, so the robot is not at rest; the relative
-    velocity stays below the people's own speed (paper §VII-B.2)."""
-    run = closed_loop(mpc_ps(), "fine", crowd=_wall(x0=3.9), seconds=20.0)
+def test_literal_passive_safety_is_not_at_rest_in_fine_preset():
+    """Without the settling tail, (S) alone leaves the CoM converging at t_N: with 1.6 s plans the
+    robot is touched as its last safe plan ends, still moving (why MPC_PS has the tail)."""
+    from baselines.mpc.controller import MPCController
+    from baselines.mpc.hierarchy import passive_safety_literal
+
+    run = closed_loop(MPCController(passive_safety_literal), "fine", crowd=_wall(x0=3.9), seconds=20.0)
     assert run.contact is not None
-    assert any(s.fallback for s in run.steps)
+    assert run.contact.robot_speed > 0.1
     assert run.contact.relative_velocity <= 0.5
-    last = run.steps[-1]
-    assert last.fallback
+
+
+def test_settling_tail_length_bounds_the_speed():
+    """After J tail instants the CoM speed bound w |c_N - p_N| exp(-w J T) is below rest_speed."""
+    robot = RobotConfig()
+    for name in ("fine", "paper"):
+        model = MPCModel(robot, preset(name))
+        bound = robot.omega * (np.hypot(*robot.com_half_size) + np.hypot(*robot.cop_half_size))
+        J, T = model.settle_steps, preset(name).period
+        assert J >= 1
+        assert bound * np.exp(-robot.omega * J * T) <= 0.05
+        assert bound * np.exp(-robot.omega * (J - 1) * T) > 0.05  # and no longer than needed
+    assert MPCModel(robot, preset("fine")).settle_steps == 10
+    assert MPCModel(robot, preset("paper")).settle_steps == 1
+
+
+@pytest.mark.parametrize("preset_name", ["fine", "paper"])
+def test_fallback_tracks_the_followed_plan_in_closed_loop(preset_name):
+    """A robot that falls back follows its plan despite a deviation of its state: the capture
+    point is servoed onto the plan's (open loop, exp(w T) ~ 32 per interval in `paper` would turn
+    1e-4 m/s into ~1e11 m/s over 8 intervals)."""
+    import dataclasses
+
+    from baselines.mpc.controller import MPCController
+    from baselines.mpc.hierarchy import time_to_danger
+
+    robot, disc = RobotConfig(), preset(preset_name)
+    controller = MPCController(time_to_danger, retry_solver=None)
+    controller.configure(robot, disc)
+    plant = Plant(robot, disc)
+    state = plant.initial_state()
+    empty = DangerZones.empty(0.0)
+    vref = np.array([0.5, 0.0])
+    for _ in range(3 * disc.samples_per_step):
+        cs = controller.step(state, empty, vref)
+        state, _ = plant.step(state, cs.cop_velocity, cs.landing, cs.advance)
+    plan = controller.plan
+    controller.solver_options = {"iter_limit": 1}  # every later solve fails: the robot falls back
+    com = state.com.copy()
+    com[1] += 1e-4  # a deviation of the CoM velocity
+    state = dataclasses.replace(state, com=com)
+    for k in range(1, disc.horizon + 4):
+        cs = controller.step(state, empty, vref)
+        assert cs.fallback and cs.plan is plan
+        state, _ = plant.step(state, cs.cop_velocity, cs.landing, cs.advance)
+        if k + 1 <= plan.horizon:  # within the plan: on it
+            expected = plan.com[k + 1, 0]
+            assert np.all(np.abs(state.com[0] - expected) < 1e-3), (k, state.com[0], expected)
+    # standing at the end: the capture point on the CoP
+    w = robot.omega
+    assert np.all(np.abs(state.com[1] / w + state.com[2] / w**2) < 1e-6)
 
 
 def test_ttd_strategy_hits_the_same_wall():
@@ -162,13 +223,16 @@ def _sampled_ttd(controller, state, zones, tol=1e-4):
 
 
 def test_ttd_plan_time_to_danger_not_below_passive_safety():
-    """Paper eq. (23) on 100 random states and crowds: the time to danger that MPC_TTD's plan
-    reaches (the first instant whose collision constraint it violates) is never earlier than
-    MPC_PS's plan's, among the PS plans that are dynamically valid (meet (W) and (S))."""
+    """Paper eq. (23) on random states and crowds (at least 100, until 50 comparisons): the time
+    to danger that MPC_TTD's plan reaches (the first instant whose collision constraint it
+    violates) is never earlier than MPC_PS's plan's, among the PS plans that are dynamically valid
+    (meet (W) and (S))."""
     rng = np.random.default_rng(7)
     compared = 0
     strictly = 0
-    for _ in range(100):
+    cases = 0
+    while cases < 100 or (compared < 50 and cases < 300):
+        cases += 1
         state, zones = _random_case(rng)
         a, valid_a = _sampled_ttd(mpc_ttd(), state, zones)
         b, valid_b = _sampled_ttd(mpc_ps(), state, zones)

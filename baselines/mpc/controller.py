@@ -33,8 +33,12 @@ class MPCController:
     ``tolerance``, 1 mm by default: the fixed-timing gait makes (W) + (S) only nearly recursively
     feasible, and sub-millimetre violations of a CoP box or a separation are physically
     negligible), or the solver fails, the controller keeps following the plan it already has
-    (the paper's fallback: that plan stops the robot safely) and records a fallback. Beyond the
-    end of the followed plan the robot stands, the CoP servoing the capture point onto itself.
+    (the paper's fallback: that plan stops the robot safely) and records a fallback. The followed
+    plan is tracked in closed loop: the planned CoP velocity plus a dead-beat correction of the
+    capture point's deviation from the plan (an accepted plan meets (S) only to ``tolerance``, and
+    the unstable mode amplifies any deviation by ``exp(w T)`` per interval, ~32 in ``paper``).
+    Beyond the end of the followed plan the robot stands, the CoP servoing the capture point onto
+    itself.
 
     If the solver raises (e.g. a DAQP exit flag it does not document), the same problem is solved
     again with ``retry_solver`` (the reference cascade by default) and ``extras["retried"]`` is set.
@@ -50,6 +54,7 @@ class MPCController:
         velocity_weight: float = 0.5,
         cop_weight: float = 150.0,
         collision_margin: float = 0.01,
+        rest_speed: float = 0.05,
         tolerance: float = 1e-3,
     ) -> None:
         self._hierarchy_spec = hierarchy
@@ -60,6 +65,7 @@ class MPCController:
         self.cop_weight = check_positive("cop_weight", cop_weight)
         self.tolerance = check_positive("tolerance", tolerance)
         self.collision_margin = check_positive("collision_margin", collision_margin)
+        self.rest_speed = check_positive("rest_speed", rest_speed)
         self.name = hierarchy.name if isinstance(hierarchy, Hierarchy) else hierarchy(1).name
         self._model: MPCModel | None = None
         self._plan: Plan | None = None
@@ -75,6 +81,7 @@ class MPCController:
             velocity_weight=self.velocity_weight,
             cop_weight=self.cop_weight,
             collision_margin=self.collision_margin,
+            rest_speed=self.rest_speed,
         )
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)
@@ -99,13 +106,23 @@ class MPCController:
         return self._plan
 
     def predicted_com(self, state: RobotState, reference_velocity: np.ndarray) -> np.ndarray:
-        """CoM positions (N+1, 2) predicted for instants 0..N: the followed plan, shifted."""
-        N = self.model.horizon
+        """CoM positions (N+1+J, 2) predicted for instants 0..N and the J settling instants after
+        ``t_N``: the followed plan, shifted, then settling at its last CoP."""
+        model = self.model
+        N, J = model.horizon, model.settle_steps
         if self._plan is None:
-            t = self.model.period * np.arange(N + 1)
+            t = model.period * np.arange(N + 1 + J)
             return state.com[0][None, :] + t[:, None] * np.asarray(reference_velocity)[None, :]
-        idx = np.minimum(self._age + np.arange(N + 1), self._plan.horizon)
-        return self._plan.com[idx, 0, :]
+        plan = self._plan
+        idx = self._age + np.arange(N + 1 + J)
+        out = plan.com[np.minimum(idx, plan.horizon), 0, :].copy()
+        beyond = idx > plan.horizon
+        if np.any(beyond):
+            last = plan.com[plan.horizon]
+            p_end = last[0] - last[2] / model.omega**2
+            decay = np.exp(-model.omega * model.period * (idx[beyond] - plan.horizon))
+            out[beyond] = p_end + (last[0] - p_end) * decay[:, None]
+        return out
 
     def build(
         self, state: RobotState, zones: DangerZones, reference_velocity: np.ndarray
@@ -182,8 +199,13 @@ class MPCController:
                 self._age = 0
         plan = self._plan
         cop_velocity, landing, advance = plan.interval(self._age)
-        if not advance:
-            cop_velocity = self._hold(state)
+        if advance:
+            # capture-point feedback onto the followed plan (zero on a fresh plan, whose instant 0
+            # is the measured state): open-loop following would amplify any deviation by
+            # exp(w T) per interval (~32 in the `paper` preset)
+            cop_velocity = cop_velocity + self._servo(state, self._offset(plan.com[self._age]))
+        else:
+            cop_velocity = self._servo(state, np.zeros(2))
         ttd = self._ttd(state, zones)
         self._age += 1
         return ControlStep(
@@ -215,12 +237,20 @@ class MPCController:
             omega=model.omega,
         )
 
-    def _hold(self, state: RobotState) -> np.ndarray:
-        """CoP velocity that puts the capture point back on the CoP at the next instant."""
+    def _offset(self, com: np.ndarray) -> np.ndarray:
+        """Capture-point offset ``d = xi - p = c_dot / w + c_ddot / w^2`` (2,) of a CoM state."""
+        w = self.model.omega
+        return com[1] / w + com[2] / w**2
+
+    def _servo(self, state: RobotState, target: np.ndarray) -> np.ndarray:
+        """CoP velocity (added to the planned one) that makes the capture-point offset ``d`` of
+        ``state`` reach that of the plan at the next instant, dead-beat: with ``p_dot = v`` over an
+        interval, ``d(T) = g d(0) - (g - 1) v / w`` (``g = exp(w T)``), so a deviation ``d(0) -
+        target`` is cancelled by ``v = w g (d(0) - target) / (g - 1)``. With ``target = 0`` (beyond
+        the plan's end) it keeps the capture point on the CoP: the robot stands."""
         w, T = self.model.omega, self.model.period
-        d = state.com[1] / w + state.com[2] / w**2  # xi - p
         g = np.exp(w * T)
-        return w * g * d / (g - 1.0)
+        return w * g * (self._offset(state.com) - target) / (g - 1.0)
 
     def remaining_trajectory(self, state: RobotState) -> LIPMTrajectory:
         """The followed plan from now, extended by standing still to a full horizon."""

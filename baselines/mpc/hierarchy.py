@@ -1,7 +1,7 @@
 """Hierarchies: which blocks of the MPC go into which priority level (paper §VI).
 
 A hierarchy is an ordered tuple of levels, each a tuple of block names of
-:meth:`baselines.mpc.model.MPCModel.blocks`: ``"walking"``, ``"stop"``, ``"collision@k"``
+:meth:`baselines.mpc.model.MPCModel.blocks`: ``"walking"``, ``"stop"``, ``"rest"``, ``"settle"``, ``"collision@k"``
 (``k = 1..N``), ``"collision"`` (shorthand for all of them) and ``"objectives"``. New hierarchies are
 a few lines, e.g. ``Hierarchy("mine", (("walking", "stop", "collision@1"), ("objectives",)))``.
 """
@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 from ttd_gym.errors import ConfigError
 
-__all__ = ["Hierarchy", "passive_safety", "passive_safety_rest", "time_to_danger", "HIERARCHIES"]
+__all__ = ["Hierarchy", "passive_safety", "passive_safety_literal", "time_to_danger", "HIERARCHIES"]
 
-_BASE_BLOCKS = ("walking", "stop", "rest", "objectives", "collision")
+_BASE_BLOCKS = ("walking", "stop", "rest", "settle", "objectives", "collision")
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class Hierarchy:
                 else:
                     raise ConfigError(
                         f"hierarchy {self.name!r} level {i}: unknown block {block!r} "
-                        f"(known: walking, stop, rest, objectives, collision, collision@k)"
+                        f"(known: walking, stop, rest, settle, objectives, collision, collision@k)"
                     )
             for name in names:
                 if name in seen:
@@ -70,21 +70,23 @@ class Hierarchy:
 
 
 def passive_safety(horizon: int) -> Hierarchy:
-    """Hierarchy 1 (MPC_PS): level 1 = (W) + (C) at every instant + (S); level 2 = objectives."""
-    return Hierarchy("mpc_ps", (("walking", "collision", "stop"), ("objectives",)))
+    """Hierarchy 1 (MPC_PS): level 1 = (W) + (C) at every instant + (S); level 2 = objectives.
 
-
-def passive_safety_rest(horizon: int) -> Hierarchy:
-    """Hierarchy 1 with ``c_dot_N = 0`` ("rest") as a level of its own before the objectives.
-
-    (S) alone, ``xi_dot_N = 0``, leaves a LIPM's CoM moving towards its capture point at ``t_N``:
-    a robot that follows its last passively safe plan to its end can be touched then while its CoM
-    still moves (0.21 m/s in the ``fine`` head-on test case). This variant picks, among the passively
-    safe plans, one at rest at its end when one exists (0.065 m/s in that case), at a cost in
-    tracking: 0.465 m/s instead of 0.51 m/s in free walking (``fine``), since every plan must then
-    come to a full stop within 1.6 s.
+    "Every instant" includes the settling tail after ``t_N`` (block ``"settle"``): (S),
+    ``xi_dot_N = 0``, leaves a LIPM's CoM still moving towards its capture point at ``t_N`` (up to
+    ~0.2 m/s in ``fine``, where ``exp(-w T N)`` is not small), so a plan collision-free only up to
+    ``t_N`` lets a robot that follows it to its end be touched while moving. With the tail the
+    plan stays collision-free until the CoM's speed is certainly below ``rest_speed`` (0.05 m/s):
+    passive safety's "at rest if a collision is inevitable" (paper eq. 18, "stops before entering
+    the danger zone and stays put thereafter"). No effect without people (free walking
+    unchanged). :func:`passive_safety_literal` is the hierarchy without the tail.
     """
-    return Hierarchy("mpc_ps_rest", (("walking", "collision", "stop"), ("rest",), ("objectives",)))
+    return Hierarchy("mpc_ps", (("walking", "collision", "settle", "stop"), ("objectives",)))
+
+
+def passive_safety_literal(horizon: int) -> Hierarchy:
+    """Hierarchy 1 with (C) at the horizon's instants only (no settling tail)."""
+    return Hierarchy("mpc_ps_literal", (("walking", "collision", "stop"), ("objectives",)))
 
 
 def time_to_danger(horizon: int) -> Hierarchy:
@@ -96,5 +98,5 @@ def time_to_danger(horizon: int) -> Hierarchy:
 HIERARCHIES: dict[str, Callable[[int], Hierarchy]] = {
     "mpc_ps": passive_safety,
     "mpc_ttd": time_to_danger,
-    "mpc_ps_rest": passive_safety_rest,
+    "mpc_ps_literal": passive_safety_literal,
 }

@@ -93,9 +93,11 @@ class MPCModel:
         velocity_weight: float = 0.5,
         cop_weight: float = 150.0,
         collision_margin: float = 0.01,
+        rest_speed: float = 0.05,
     ) -> None:
         self.robot = robot
         self.collision_margin = collision_margin
+        self.rest_speed = rest_speed
         self.discretisation = discretisation
         self.gait = Gait(discretisation)
         self.velocity_weight = velocity_weight
@@ -118,6 +120,15 @@ class MPCModel:
         self.Mc = eye + 0.5 * (d_map + e_map)
         self.Mv = 0.5 * w * (d_map - e_map)
         self.stop_row = d_map[0]  # d_0 = stop_row @ P  when (S) holds
+        # The settling tail after t_N: with (S) and the CoP held at p_N the CoM obeys
+        # c(t_N + tau) = p_N + (c_N - p_N) exp(-w tau). Its speed w |c_N - p_N| exp(-w tau) is at most
+        # max_speed exp(-w tau) with max_speed = w * (CoM box half-diagonal + CoP box half-diagonal)
+        # bounding |c_N - p_N|; the tail lasts until that bound is below ``rest_speed``.
+        half = np.hypot(*robot.com_half_size) + np.hypot(*robot.cop_half_size)
+        max_speed = w * half
+        settle = max(np.log(max_speed / rest_speed) / w, 0.0) if rest_speed > 0 else 0.0
+        self.settle_steps = int(np.ceil(settle / T - 1e-9))
+        self.settle_decay = np.exp(-w * T * np.arange(1, self.settle_steps + 1))  # (J,)
 
     # ------------------------------------------------------------------ helpers
     def support(self, state: RobotState) -> Support:
@@ -181,9 +192,12 @@ class MPCModel:
 
         Names: ``"walking"`` (W: CoP in support, CoM in its box, step region), ``"stop"`` (S),
         ``"rest"`` (``c_dot_N = 0``),
-        ``"collision@k"`` for ``k = 1..N`` (C at instant k, one row per perceived person) and
-        ``"objectives"`` (O_s and O_r, weighted). ``predicted_com`` (N+1, 2) gives the normals of
-        the linearised collision constraints (the previous plan shifted by one interval).
+        ``"collision@k"`` for ``k = 1..N`` (C at instant k, one row per perceived person),
+        ``"settle"`` (C at the instants ``t_N + j T``, ``j = 1..J``, of the settling tail: the CoM
+        still moving towards ``p_N`` after (S), until its speed is below ``rest_speed``) and
+        ``"objectives"`` (O_s and O_r, weighted). ``predicted_com`` (N+1+J, 2), or (N+1, 2) with
+        the last row repeated for the tail, gives the normals of the linearised collision
+        constraints (the previous plan shifted by one interval).
         """
         robot = self.robot
         N = self.horizon
@@ -270,7 +284,7 @@ class MPCModel:
             times = state.time + self.period * np.arange(1, N + 1)
             centres, radii = zones.at(times)  # (N, P, 2), (N, P)
             sigma = robot.radius + radii + self.collision_margin  # (N, P)
-            normal = predicted_com[1:, None, :] - centres  # (N, P, 2)
+            normal = np.asarray(predicted_com)[1 : N + 1, None, :] - centres  # (N, P, 2)
             dist = np.linalg.norm(normal, axis=-1)
             bad = dist < 1e-9
             if np.any(bad):
@@ -289,6 +303,31 @@ class MPCModel:
                 A = nk[:, :1] * cmx[k] + nk[:, 1:] * cmy[k]
                 lower = sigma[k - 1] + np.einsum("pa,pa->p", nk, centres[k - 1]) - nk[:, 0] * ccx[k] - nk[:, 1] * ccy[k]
                 blocks[f"collision@{k}"] = Block(A, lower, np.full(P, np.inf))
+            J = self.settle_steps
+            if J:
+                tail_t = times[-1] + self.period * np.arange(1, J + 1)
+                tc, tr = zones.at(tail_t)  # (J, P, 2), (J, P)
+                tsig = robot.radius + tr + self.collision_margin
+                pred = np.asarray(predicted_com)
+                tail_pred = pred[N + 1 : N + 1 + J]
+                if tail_pred.shape[0] < J:
+                    tail_pred = np.vstack([tail_pred, np.repeat(pred[-1:], J - tail_pred.shape[0], axis=0)])
+                tn = tail_pred[:, None, :] - tc
+                td = np.linalg.norm(tn, axis=-1)
+                tn = np.where((td > 1e-9)[..., None], tn / np.maximum(td, 1e-12)[..., None], np.array([-1.0, 0.0]))
+                pmx, pcx = maps[0]["p"]
+                pmy, pcy = maps[1]["p"]
+                rows_A, rows_l = [], []
+                for j in range(J):
+                    f = self.settle_decay[j]
+                    mx = f * cmx[N] + (1.0 - f) * pmx[N]
+                    my = f * cmy[N] + (1.0 - f) * pmy[N]
+                    kx = f * ccx[N] + (1.0 - f) * pcx[N]
+                    ky = f * ccy[N] + (1.0 - f) * pcy[N]
+                    nj = tn[j]
+                    rows_A.append(nj[:, :1] * mx + nj[:, 1:] * my)
+                    rows_l.append(tsig[j] + np.einsum("pa,pa->p", nj, tc[j]) - nj[:, 0] * kx - nj[:, 1] * ky)
+                blocks["settle"] = Block(np.vstack(rows_A), np.concatenate(rows_l), np.full(J * P, np.inf))
 
         # (O_s) velocity tracking and (O_r) CoP centring at every instant 1..N
         obj_A, obj_b, obj_w = [], [], []
