@@ -278,13 +278,18 @@ class MPCModel:
             rest_b[a] = -vc[N]
         blocks["rest"] = Block(rest_A, rest_b, rest_b.copy())
 
-        # (C) linearised collision avoidance, one block per instant
+        # (C) linearised collision avoidance: one block per instant 1..N, then the settling tail
         P = len(zones)
         if P:
+            J = self.settle_steps
             times = state.time + self.period * np.arange(1, N + 1)
-            centres, radii = zones.at(times)  # (N, P, 2), (N, P)
-            sigma = robot.radius + radii + self.collision_margin  # (N, P)
-            normal = np.asarray(predicted_com)[1 : N + 1, None, :] - centres  # (N, P, 2)
+            times = np.concatenate([times, times[-1] + self.period * np.arange(1, J + 1)])
+            centres, radii = zones.at(times)  # (N+J, P, 2), (N+J, P)
+            sigma = robot.radius + radii + self.collision_margin  # (N+J, P)
+            pred = np.asarray(predicted_com)
+            if pred.shape[0] < N + 1 + J:  # no tail given: the last predicted position
+                pred = np.vstack([pred, np.repeat(pred[-1:], N + 1 + J - pred.shape[0], axis=0)])
+            normal = pred[1 : N + 1 + J, None, :] - centres  # (N+J, P, 2)
             dist = np.linalg.norm(normal, axis=-1)
             bad = dist < 1e-9
             if np.any(bad):
@@ -298,36 +303,25 @@ class MPCModel:
                 normal = normal / dist[..., None]
             cmx, ccx = maps[0]["c"]
             cmy, ccy = maps[1]["c"]
+            pmx, pcx = maps[0]["p"]
+            pmy, pcy = maps[1]["p"]
+            # the CoM's affine map (x row, y row, x constant, y constant) at each instant; in the
+            # tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T)
+            com_at = [(cmx[k], cmy[k], ccx[k], ccy[k]) for k in range(1, N + 1)]
+            com_at += [
+                (f * cmx[N] + (1.0 - f) * pmx[N], f * cmy[N] + (1.0 - f) * pmy[N],
+                 f * ccx[N] + (1.0 - f) * pcx[N], f * ccy[N] + (1.0 - f) * pcy[N])
+                for f in self.settle_decay
+            ]
+            rows_A, rows_l = [], []
+            for i, (mx, my, kx, ky) in enumerate(com_at):
+                ni = normal[i]  # (P, 2)
+                rows_A.append(ni[:, :1] * mx + ni[:, 1:] * my)
+                rows_l.append(sigma[i] + np.einsum("pa,pa->p", ni, centres[i]) - ni[:, 0] * kx - ni[:, 1] * ky)
             for k in range(1, N + 1):
-                nk = normal[k - 1]  # (P, 2)
-                A = nk[:, :1] * cmx[k] + nk[:, 1:] * cmy[k]
-                lower = sigma[k - 1] + np.einsum("pa,pa->p", nk, centres[k - 1]) - nk[:, 0] * ccx[k] - nk[:, 1] * ccy[k]
-                blocks[f"collision@{k}"] = Block(A, lower, np.full(P, np.inf))
-            J = self.settle_steps
+                blocks[f"collision@{k}"] = Block(rows_A[k - 1], rows_l[k - 1], np.full(P, np.inf))
             if J:
-                tail_t = times[-1] + self.period * np.arange(1, J + 1)
-                tc, tr = zones.at(tail_t)  # (J, P, 2), (J, P)
-                tsig = robot.radius + tr + self.collision_margin
-                pred = np.asarray(predicted_com)
-                tail_pred = pred[N + 1 : N + 1 + J]
-                if tail_pred.shape[0] < J:
-                    tail_pred = np.vstack([tail_pred, np.repeat(pred[-1:], J - tail_pred.shape[0], axis=0)])
-                tn = tail_pred[:, None, :] - tc
-                td = np.linalg.norm(tn, axis=-1)
-                tn = np.where((td > 1e-9)[..., None], tn / np.maximum(td, 1e-12)[..., None], np.array([-1.0, 0.0]))
-                pmx, pcx = maps[0]["p"]
-                pmy, pcy = maps[1]["p"]
-                rows_A, rows_l = [], []
-                for j in range(J):
-                    f = self.settle_decay[j]
-                    mx = f * cmx[N] + (1.0 - f) * pmx[N]
-                    my = f * cmy[N] + (1.0 - f) * pmy[N]
-                    kx = f * ccx[N] + (1.0 - f) * pcx[N]
-                    ky = f * ccy[N] + (1.0 - f) * pcy[N]
-                    nj = tn[j]
-                    rows_A.append(nj[:, :1] * mx + nj[:, 1:] * my)
-                    rows_l.append(tsig[j] + np.einsum("pa,pa->p", nj, tc[j]) - nj[:, 0] * kx - nj[:, 1] * ky)
-                blocks["settle"] = Block(np.vstack(rows_A), np.concatenate(rows_l), np.full(J * P, np.inf))
+                blocks["settle"] = Block(np.vstack(rows_A[N:]), np.concatenate(rows_l[N:]), np.full(J * P, np.inf))
 
         # (O_s) velocity tracking and (O_r) CoP centring at every instant 1..N
         obj_A, obj_b, obj_w = [], [], []
