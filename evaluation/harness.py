@@ -328,7 +328,10 @@ def evaluate(
     if store is not None:
         existing = store.open()
         done_keys = {key_of(r) for r in existing.to_dict("records")}
-    todo = [t for t in tasks if t.key not in done_keys]
+    # crowd index first (stable: grid order within an index), so that a run stopped part way
+    # leaves every condition with (nearly) the same number of crowds: a balanced sample
+    todo = sorted((t for t in tasks if t.key not in done_keys),
+                  key=lambda t: t.scenario.crowd_index)
 
     started_at = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     clock = time.perf_counter()

@@ -207,6 +207,10 @@ def test_keyboard_interrupt_then_resume_gives_the_uninterrupted_table(tmp_path):
         )
     saved = load_results(out)
     assert 0 < len(saved) < len(reference)
+    # pending episodes run crowd index by crowd index: what finished is a balanced sample
+    assert set(saved["crowd_index"]) == {0, 1}
+    per_condition = saved.groupby(["policy", "crowd_size", "position_error", "velocity_error"]).size()
+    assert len(per_condition) == 2 * 4 and set(per_condition) == {2}
     with open(out / "episodes.csv", "a") as f:  # and a half-written line, as from a kill
         f.write("alpha,fine,z08-p0.000-v0.100-k0002")
     calls = []
