@@ -7,10 +7,21 @@ import pytest
 
 from baselines.lexls import (BackendNotFound, Level, LexError, LexProblem, ProblemError,
                              SolverError, backends, solve)
+from baselines.lexls.check import level_optimum
 from baselines.lexls.generate import mpc_like
 from ttd_gym.errors import TTDGymError
 
-BACKENDS = ["daqp", "cascade"]
+BACKENDS = ["daqp", "cascade", "cascade-retry"]  # the last: the MPC's retry settings
+
+
+def _solve(p: LexProblem, backend: str):
+    if backend == "cascade-retry":
+        from baselines.mpc.controller import RETRY_OPTIONS
+
+        s = solve(p, "cascade", **RETRY_OPTIONS)
+        assert s.extras["polished"] == []
+        return s
+    return solve(p, backend)
 RTOL, ATOL = 1e-6, 1e-8  # agreement of per-level violation norms: |a-b| <= RTOL*|b| + ATOL
 
 
@@ -20,18 +31,18 @@ def test_conflicting_levels(backend: str) -> None:
     # x0 <= 1 first; then x0 >= 2 and x1 = 3: level 1 keeps x0 = 1, x1 = 3, cost 1
     p = LexProblem((Level.inequality([[1.0, 0.0]], [1.0], name="cap"),
                     Level([[1.0, 0.0], [0.0, 1.0]], [2.0, 3.0], [np.inf, 3.0], name="want")))
-    s = solve(p, backend)
+    s = _solve(p, backend)
     np.testing.assert_allclose(s.x, [1.0, 3.0], atol=1e-6)
     np.testing.assert_allclose(s.violation_norms, [0.0, 1.0], atol=1e-6)
     np.testing.assert_allclose(s.violations[1], [-1.0, 0.0], atol=1e-6)
-    assert s.backend == backend and s.status == "optimal"
+    assert s.backend == backend.split("-")[0] and s.status == "optimal"
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_equality_levels_and_min_norm(backend: str) -> None:
     # x0 + x1 = 2 then nothing: min-norm tie-break gives (1, 1)
     p = LexProblem((Level.equality([[1.0, 1.0]], [2.0]),))
-    np.testing.assert_allclose(solve(p, backend).x, [1.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(_solve(p, backend).x, [1.0, 1.0], atol=1e-6)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -39,7 +50,7 @@ def test_weighted_last_level(backend: str) -> None:
     # min (x - 0)^2 + (3 (x - 10))^2  ->  x = 90 / 10 = 9
     p = LexProblem((Level.inequality([[1.0]], [100.0]),
                     Level.equality([[1.0], [1.0]], [0.0, 10.0], weights=[1.0, 3.0])))
-    s = solve(p, backend)
+    s = _solve(p, backend)
     np.testing.assert_allclose(s.x, [9.0], atol=1e-6)
     np.testing.assert_allclose(s.violation_norms[1], 81.0 + 9.0 * 1.0, rtol=1e-6)
 
@@ -48,7 +59,7 @@ def test_weighted_last_level(backend: str) -> None:
 def test_rows_of_very_different_norms(backend: str) -> None:
     # min x^2 + (100 x - 100)^2  ->  x = 1e4 / (1 + 1e4); DAQP's row normalisation would give 0.5
     p = LexProblem((Level.equality([[1.0], [100.0]], [0.0, 100.0]),))
-    np.testing.assert_allclose(solve(p, backend).x, [1e4 / (1 + 1e4)], rtol=1e-6)
+    np.testing.assert_allclose(_solve(p, backend).x, [1e4 / (1 + 1e4)], rtol=1e-6)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -56,7 +67,7 @@ def test_infeasible_first_level(backend: str) -> None:
     # x = 0 and x = 2 conflict: LS gives x = 1 (cost 2); then x <= 0.5 cannot move it
     p = LexProblem((Level.equality([[1.0], [1.0]], [0.0, 2.0]),
                     Level.inequality([[1.0]], [0.5])))
-    s = solve(p, backend)
+    s = _solve(p, backend)
     np.testing.assert_allclose(s.x, [1.0], atol=1e-5)
     np.testing.assert_allclose(s.violation_norms, [2.0, 0.25], rtol=1e-5)
 
@@ -83,45 +94,15 @@ def test_small_random_hierarchies_agree(seed: int) -> None:
     assert err <= 0.0 and dx <= 1e-5
 
 
-def _exact_level_cost(p: LexProblem, x: np.ndarray, k: int) -> float:
-    """Independent check: level k's exact optimum (quadprog + proximal iterations) with levels
-    < k held at their values at ``x`` (Kanoun's kept bounds, widened by 1e-12 only)."""
-    from baselines.lexls.cascade_ import _level_qp, _solve_quadprog
-
-    levs = p.levels[:k]
-    Ah = np.vstack([lev.A for lev in levs]) if levs else np.zeros((0, p.n))
-    ax = Ah @ x
-    lo = np.concatenate([lev.lower for lev in levs]) if levs else np.zeros(0)
-    up = np.concatenate([lev.upper for lev in levs]) if levs else np.zeros(0)
-    d = 1e-12 * (1 + np.abs(ax))
-    lev = p.levels[k]
-    rho = 1e-8 * float(np.max(lev.weights * np.linalg.norm(lev.A, axis=1))) ** 2
-    c = np.array(x)
-    for _ in range(50):
-        z, _ = _solve_quadprog(*_level_qp(p.n, lev.A, lev.lower, lev.upper, lev.weights, rho, c,
-                                          Ah, np.minimum(lo, ax) - d, np.maximum(up, ax) + d))
-        done = np.max(np.abs(z[:p.n] - c)) <= 1e-13 * (1 + np.max(np.abs(c)))
-        c = z[:p.n]
-        if done:
-            break
-    return lev.cost(c)
-
-
-_CASCADE_PROX_STALL = pytest.mark.xfail(strict=True, reason=(
-    "known: the cascade's proximal-point loop stops on a small step while still converging "
-    "slowly; level 12 of seed 102 is 3.3e-5 relative above its exact optimum"))
-
-
-@pytest.mark.parametrize("backend, seed", [(b, s) for b in BACKENDS for s in range(3)
-                                           if (b, s) != ("cascade", 2)]
-                         + [pytest.param("cascade", 2, marks=_CASCADE_PROX_STALL)])
+@pytest.mark.parametrize("backend, seed", [("daqp", s) for s in range(3)]
+                         + [("cascade", s) for s in range(6)])
 def test_mpc_size_every_level_optimal_given_upper_levels(backend: str, seed: int) -> None:
     # lexicographic optimality certificate: no level can be improved without changing the levels
     # above it (an exact QP per level); DAQP's early stop or a biased cascade would fail it
     p = mpc_like(np.random.default_rng(100 + seed))
     s = solve(p, backend)
     for k, lev in enumerate(p.levels):
-        best = _exact_level_cost(p, np.array(s.x), k)
+        best = level_optimum(p, np.array(s.x), k)
         assert s.violation_norms[k] <= best + RTOL * abs(best) + 1e-9, (k, s.violation_norms[k], best)
 
 
@@ -140,6 +121,34 @@ def test_mpc_size_hierarchies_agree() -> None:
     rng = np.random.default_rng(2023)
     bad = [k for k in range(200) if _agree(mpc_like(rng))[0] > 0.0]
     assert not bad, f"{len(bad)} of 200 problems disagree: {bad[:10]}"
+
+
+def test_face_point_is_the_exact_optimum_of_the_face_closest_to_x() -> None:
+    from baselines.lexls.cascade_ import _face_point
+
+    E = np.array([[1.0, 1.0, 0.0]])
+    # least squares (x0 - 1)^2 + (x1 - 2)^2 on x0 + x1 = 1, x2 free: (0, 1, x2), x2 kept from x
+    y = _face_point(np.array([5.0, 5.0, 7.0]), E, np.array([1.0]), np.eye(3)[:2],
+                    np.array([1.0, 2.0]), np.ones(2), 1e-11)
+    np.testing.assert_allclose(y, [0.0, 1.0, 7.0], atol=1e-14)
+    # weights: (x0 - 1)^2 + 9 (x1 - 2)^2 on x0 = 1 - x1: d/dx1 [x1^2 + 9 (x1 - 2)^2] = 0
+    # -> x1 = 1.8, x0 = -0.8
+    y = _face_point(np.zeros(3), E, np.array([1.0]), np.eye(3)[:2], np.array([1.0, 2.0]),
+                    np.array([1.0, 3.0]), 1e-11)
+    np.testing.assert_allclose(y, [-0.8, 1.8, 0.0], atol=1e-14)
+    # no least-squares rows: the projection of x onto the face
+    y = _face_point(np.array([3.0, 1.0, 2.0]), E, np.array([1.0]), np.zeros((0, 3)), np.zeros(0),
+                    np.zeros(0), 1e-11)
+    np.testing.assert_allclose(y, [1.5, -0.5, 2.0], atol=1e-14)
+
+
+def test_cascade_polish_is_reported_and_can_be_turned_off() -> None:
+    p = mpc_like(np.random.default_rng(7), n=12, m_total=80, n_levels=5)
+    on, off = solve(p, "cascade"), solve(p, "cascade", polish=False)
+    solved = len(p) - len(on.extras["skipped_levels"])
+    assert len(on.extras["polished"]) == solved + 1 and any(on.extras["polished"])
+    assert off.extras["polished"] == []
+    np.testing.assert_allclose(on.violation_norms, off.violation_norms, rtol=1e-6, atol=1e-8)
 
 
 # ---------------------------------------------------------------- errors

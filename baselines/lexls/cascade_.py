@@ -24,6 +24,14 @@ A level whose rows the current ``x`` already satisfies has zero optimal violatio
 Last, ``x`` is replaced by the minimum-norm point of the kept set (the uniqueness rule shared
 with the daqp backend).
 
+Face polish (``polish=True``, the default; quadprog only): the proximal loop stops at a step of
+``prox_tol``, and the kept bands are ``tol`` wide, so ``x`` sits up to that far from the exact
+optimum; on ill-conditioned hierarchies the lower levels amplify it. After each level, ``x`` is
+moved to the exact optimum of the active face quadprog reports (equalities at the unwidened kept
+bounds, least squares on the level's active rows, by null spaces), if that point is feasible and
+no worse. The MPC's retry in the control loop uses ``tol=1e-10, polish=False`` (the settings its
+committed results were produced with; see ``baselines.mpc.controller.RETRY_OPTIONS``).
+
 QP solvers (``qp_solver``): ``"quadprog"`` (default; Goldfarb-Idnani dual active set, exact to
 rounding, called directly), ``"daqp"`` (DAQP's plain QP mode, an independent active-set code but
 the same library as the daqp backend), ``"proxqp"`` (proxsuite's dense API with capped
@@ -48,8 +56,8 @@ __all__ = ["solve_cascade", "OPTIONS"]
 
 #: Options accepted by :func:`solve_cascade` and their defaults.
 OPTIONS: dict[str, Any] = {"reg": 1e-8, "min_norm": True, "qp_solver": "quadprog", "max_iter": 2000,
-                           "eps_abs": 1e-10, "tol": 1e-10, "skip_tol": 1e-12, "prox_iter": 30,
-                           "prox_tol": 1e-13}
+                           "eps_abs": 1e-10, "tol": 1e-13, "skip_tol": 1e-12, "prox_iter": 30,
+                           "prox_tol": 1e-13, "polish": True, "rank_tol": 1e-11}
 
 Array = NDArray[np.float64]
 
@@ -78,21 +86,40 @@ def _split(C: Array, lo: Array, up: Array) -> tuple[Array, Array, Array, Array, 
 
 def _solve_quadprog(P: Array, q: Array, C: Array, lo: Array, up: Array) -> tuple[Array, int]:
     """One strictly convex QP with quadprog (``min 0.5 z'Pz + q'z``, ``lo <= C z <= up``)."""
+    z, iters, _side = _solve_quadprog_active(P, q, C, lo, up)
+    return z, iters
+
+
+def _solve_quadprog_active(P: Array, q: Array, C: Array, lo: Array,
+                           up: Array) -> tuple[Array, int, NDArray[np.int8]]:
+    """As :func:`_solve_quadprog`, plus the active set: ``side[i]`` is ``0`` (row ``i`` of ``C``
+    inactive), ``-1`` (at ``lo``), ``+1`` (at ``up``) or ``2`` (an equality, ``lo == up``)."""
     import quadprog  # local: importing the package must not need the solver
 
-    E, b, G, gl, gu = _split(C, lo, up)
+    eq = lo == up
+    rows = np.arange(C.shape[0])
+    E, b, G, gl, gu = C[eq], up[eq], C[~eq], lo[~eq], up[~eq]
     hi = np.isfinite(gu)
     lw = np.isfinite(gl)
     Ct = np.vstack([E, G[lw], -G[hi]]).T
     bb = np.concatenate([b, gl[lw], -gu[hi]])
     try:
-        z, _f, _xu, iters, _lag, _act = quadprog.solve_qp(P, -q, Ct if bb.size else None,
-                                                          bb if bb.size else None, E.shape[0])
+        z, _f, _xu, iters, _lag, act = quadprog.solve_qp(P, -q, Ct if bb.size else None,
+                                                         bb if bb.size else None, E.shape[0])
     except Exception as exc:  # foreign errors (ValueError "inconsistent") re-raised as ours
         raise SolverError(f"quadprog failed on a level QP: {exc}") from exc
     if not np.all(np.isfinite(z)):
         raise SolverError("quadprog returned a non-finite point")
-    return np.asarray(z), int(iters[0])
+    # column j of Ct -> (row of C, side)
+    col_row = np.concatenate([rows[eq], rows[~eq][lw], rows[~eq][hi]])
+    col_side = np.concatenate([np.full(int(eq.sum()), 2), np.full(int(lw.sum()), -1),
+                               np.full(int(hi.sum()), 1)]).astype(np.int8)
+    side = np.zeros(C.shape[0], dtype=np.int8)
+    act = np.asarray(act, dtype=np.intp)
+    act = act[act > 0] - 1  # 1-based, zero-padded
+    side[col_row[act]] = col_side[act]
+    side[rows[eq]] = 2
+    return np.asarray(z), int(iters[0]), side
 
 
 def _solve_proxqp(P: Array, q: Array, C: Array, lo: Array, up: Array, max_iter: int,
@@ -174,6 +201,75 @@ def _solve_qpsolvers(P: Array, q: Array, C: Array, lo: Array, up: Array, solver:
     return np.asarray(sol.x, dtype=np.float64), 0
 
 
+def _lstsq_min(M: Array, rhs: Array, rank_tol: float) -> Array:
+    """Minimum-norm least-squares solution of ``M y = rhs`` (SVD, relative ``rank_tol``)."""
+    if M.shape[0] == 0 or M.shape[1] == 0:
+        return np.zeros(M.shape[1])
+    return np.linalg.lstsq(M, rhs, rcond=rank_tol)[0]
+
+
+def _null_space(M: Array, rank_tol: float) -> Array:
+    """Orthonormal basis of the null space of ``M`` (columns)."""
+    if M.shape[0] == 0:
+        return np.eye(M.shape[1])
+    # full V only; U is not needed (full U of a tall M would cost O(m^2 n))
+    _u, sv, vt = np.linalg.svd(M, full_matrices=M.shape[0] < M.shape[1])
+    r = int(np.sum(sv > rank_tol * max(float(sv[0]), 1e-300))) if sv.size else 0
+    return vt[r:].T
+
+
+def _face_point(x: Array, E: Array, d: Array, B: Array, b: Array, wb: Array,
+                rank_tol: float) -> Array:
+    """The exact point of an active face closest to ``x``: minimise ``||wb (B y - b)||^2`` over
+    ``E y = d`` (least squares if inconsistent), and among the minimisers the one closest to ``x``.
+    """
+    y = x + _lstsq_min(E, d - E @ x, rank_tol) if E.shape[0] else x.copy()
+    if B.shape[0]:
+        Z = _null_space(E, rank_tol) if E.shape[0] else np.eye(x.size)
+        if Z.shape[1]:
+            y = y + Z @ _lstsq_min(wb[:, None] * (B @ Z), wb * (b - B @ y), rank_tol)
+    return y
+
+
+def _within(C: Array, lo: Array, up: Array, x: Array, slack: float) -> bool:
+    """``lo - e <= C x <= up + e`` with ``e = slack (1 + ||c_i|| ||x||_inf + |C x|)``."""
+    cx = C @ x
+    e = slack * (1.0 + np.linalg.norm(C, axis=1) * float(np.max(np.abs(x), initial=0.0))
+                 + np.abs(cx))
+    return bool(np.all(cx >= lo - e) and np.all(cx <= up + e))
+
+
+def _polish_level(x: Array, A: Array, lo: Array, up: Array, w: Array, Ah: Array, loh: Array,
+                  uph: Array, loh0: Array, uph0: Array, side: NDArray[np.int8],
+                  rank_tol: float) -> Array | None:
+    """Level ``k``'s exact optimum on the face that quadprog found active, or ``None``.
+
+    ``side`` is the active set of the level's QP (rows: this level's ``m``, then the kept rows).
+    Kept rows active at a bound become equalities; this level's active rows become least-squares
+    terms towards their active bound (a row inside its interval costs nothing, so the face's least
+    squares is an upper bound of the level cost that is tight at the optimum). The result is
+    accepted only if it keeps every kept row inside its band and costs no more than ``x``.
+    """
+    m = A.shape[0]
+    sk, sl = side[m:], side[:m]
+    ek = sk != 0
+    E = Ah[ek]
+    d = np.where(sk[ek] == -1, loh0[ek], uph0[ek])
+    el = sl != 0
+    B = A[el]
+    b = np.where(sl[el] == -1, lo[el], up[el])
+    y = _face_point(x, E, d, B, b, w[el], rank_tol)
+    if not np.all(np.isfinite(y)) or not _within(Ah, loh, uph, y, 1e-12):
+        return None
+
+    def cost(p: Array) -> float:
+        ap = A @ p
+        return float(np.sum((w * (ap - np.clip(ap, lo, up))) ** 2))
+
+    c_y, c_x = cost(y), cost(x)
+    return y if c_y <= c_x * (1.0 + 1e-8) + 1e-300 else None
+
+
 def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
                   **options: Any) -> LexSolution:
     """Solve ``problem`` level by level (the reference).
@@ -199,8 +295,11 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
         Iteration cap per QP (proxqp, daqp).
     eps_abs : float, default 1e-10
         ProxQP's absolute accuracy.
-    tol : float, default 1e-10
+    tol : float, default 1e-13
         Relative widening of the bounds kept from solved levels (the only bias; see the module).
+        Raised tenfold, up to 1e-7, only while a QP fails. (1e-10, the default before, made
+        ill-conditioned hierarchies disagree with DAQP: the vertices of thin kept bands moved by
+        ``tol`` times the conditioning; measured in docs/solver.md.)
     skip_tol : float, default 1e-12
         A level is skipped when every row's violation at the current ``x`` is below
         ``skip_tol * (1 + |a_i x|)``.
@@ -208,6 +307,16 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
         Most proximal-point solves per level.
     prox_tol : float, default 1e-13
         Proximal iterations stop when ``||x_new - x_old||_inf <= prox_tol * (1 + ||x||_inf)``.
+    polish : bool, default True
+        After a level's proximal loop (quadprog only), move ``x`` to the exact optimum of the face
+        that quadprog found active: kept rows active at a bound as equalities at their *unwidened*
+        bounds, this level's active rows as least squares, the point of that face closest to
+        ``x`` (null-space method). Accepted only if it keeps every kept row in its band and
+        costs no more (1e-8 relative); else ``x`` stays. The final minimum-norm point is polished
+        the same way. ``extras["polished"]`` says, per solved level (and last the minimum-norm
+        step), whether it was.
+    rank_tol : float, default 1e-11
+        Relative singular-value threshold of the polish's rank decisions.
 
     Returns
     -------
@@ -240,9 +349,13 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     prox_iter = max(1, int(options["prox_iter"]))
     prox_tol = float(options["prox_tol"])
 
+    last_side: list[NDArray[np.int8]] = []  # quadprog's active set of the last QP solved
+
     def qp(P: Array, q: Array, C: Array, lo: Array, up: Array) -> tuple[Array, int]:
         if solver == "quadprog":
-            return _solve_quadprog(P, q, C, lo, up)
+            z, its, side = _solve_quadprog_active(P, q, C, lo, up)
+            last_side[:] = [side]
+            return z, its
         if solver == "proxqp":
             return _solve_proxqp(P, q, C, lo, up, max_iter, eps_abs)
         if solver == "daqp":
@@ -278,6 +391,9 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     iterations = 0
     skipped: list[int] = []
     prox_solves: list[int] = []
+    polished: list[bool] = []
+    polish = bool(options["polish"])
+    rank_tol = float(options["rank_tol"])
     for k, lev in enumerate(problem.levels):
         w = lev.weights if lev.weights is not None else np.ones(lev.m)
         ax = lev.A @ x
@@ -299,12 +415,30 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
                 centre = x
                 if step <= prox_tol * (1.0 + float(np.max(np.abs(x), initial=0.0))):
                     break
+            if polish and solver == "quadprog":
+                Ah, loh, uph = kept(tol_k)
+                _a, loh0, uph0 = kept(0.0)
+                y = _polish_level(x, lev.A, lev.lower, lev.upper, w, Ah, loh, uph, loh0, uph0,
+                                  last_side[0], rank_tol)
+                x = x if y is None else y
+                polished.append(y is not None)
             ax = lev.A @ x
         prox_solves.append(solves)
         kept_ax.append(ax)  # keep the level (Kanoun): bounds moved to include A x*
     if options["min_norm"] and len(skipped) < len(problem):
         x, it = qp_widening(lambda Ah, loh, uph: (2.0 * np.eye(n), np.zeros(n), Ah, loh, uph))
         iterations += it
+        if polish and solver == "quadprog":
+            Ah, loh, uph = kept(tol_k)
+            _a, loh0, uph0 = kept(0.0)
+            side = last_side[0]
+            act = side != 0
+            y = _face_point(np.zeros(n), Ah[act], np.where(side[act] == -1, loh0[act], uph0[act]),
+                            np.zeros((0, n)), np.zeros(0), np.zeros(0), rank_tol)
+            ok = bool(np.all(np.isfinite(y)) and _within(Ah, loh, uph, y, 1e-12)
+                      and float(y @ y) <= float(x @ x) * (1.0 + 1e-12) + 1e-300)
+            x = y if ok else x
+            polished.append(ok)
     tol_bound = []
     for lev, a in zip(problem.levels, kept_ax):
         d = tol_k * (1.0 + np.abs(a))
@@ -314,4 +448,5 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     return make_solution(problem, x, status="optimal", iterations=iterations, solve_time=elapsed,
                          backend="cascade", extras={"qp_solver": solver, "skipped_levels": skipped,
                                                     "prox_solves": prox_solves, "tol_used": tol_k,
-                                                    "tol_bound": np.array(tol_bound)})
+                                                    "tol_bound": np.array(tol_bound),
+                                                    "polished": polished})

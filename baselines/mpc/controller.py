@@ -22,7 +22,13 @@ from ttd_gym.robot.plant import RobotState
 from ttd_gym.validation import check_positive
 from ttd_gym.zones import DangerZones
 
-__all__ = ["MPCController"]
+__all__ = ["MPCController", "RETRY_OPTIONS"]
+
+#: Options of the cascade when it re-solves a problem DAQP failed on inside the control loop: the
+#: kept bands widened 1e-10 and no face polish, the settings the committed results (results/)
+#: were produced with. The reference's defaults (tol 1e-13, polish) are tighter; on `paper`
+#: problems, where most MPC_TTD steps are retried, they would change the episodes.
+RETRY_OPTIONS: dict[str, Any] = {"tol": 1e-10, "polish": False}
 
 
 class MPCController:
@@ -41,7 +47,8 @@ class MPCController:
     itself.
 
     If the solver raises (e.g. a DAQP exit flag it does not document), the same problem is solved
-    again with ``retry_solver`` (the reference cascade by default) and ``extras["retried"]`` is set.
+    again with ``retry_solver`` (the reference cascade by default, with ``retry_options``:
+    :data:`RETRY_OPTIONS` for the cascade) and ``extras["retried"]`` is set.
     """
 
     def __init__(
@@ -51,6 +58,7 @@ class MPCController:
         solver: str = "daqp",
         solver_options: dict[str, Any] | None = None,
         retry_solver: str | None = "cascade",
+        retry_options: dict[str, Any] | None = None,
         velocity_weight: float = 0.5,
         cop_weight: float = 150.0,
         collision_margin: float = 0.01,
@@ -61,6 +69,12 @@ class MPCController:
         self.solver = solver
         self.solver_options = dict(solver_options or {})
         self.retry_solver = retry_solver
+        if retry_options is None:
+            retry_options = RETRY_OPTIONS if retry_solver == "cascade" else {}
+        if not isinstance(retry_options, dict):
+            raise ConfigError(f"retry_options = {retry_options!r} must be a dict of options of "
+                              f"the retry solver {retry_solver!r}, or None")
+        self.retry_options = dict(retry_options)
         self.velocity_weight = check_positive("velocity_weight", velocity_weight)
         self.cop_weight = check_positive("cop_weight", cop_weight)
         self.tolerance = check_positive("tolerance", tolerance)
@@ -176,7 +190,7 @@ class MPCController:
             if self.retry_solver is not None and self.retry_solver != self.solver:
                 retried = True
                 try:
-                    solution = solve(problem, backend=self.retry_solver)
+                    solution = solve(problem, backend=self.retry_solver, **self.retry_options)
                     status = solution.status
                 except LexError as retry_error:
                     status = f"failed: {error}; {self.retry_solver}: {retry_error}"
