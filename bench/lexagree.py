@@ -2,7 +2,8 @@
 
 Usage::
 
-    python bench/lexagree.py [--count 200] [--seed 2023] [--cascade-option tol=1e-10 ...]
+    python bench/lexagree.py [--count 200] [--seed 2023] [--problems FILE.npz]
+                             [--cascade-option tol=1e-10 ...]
 
 For each of ``--count`` problems ``mpc_like(default_rng(seed))`` (40-70 variables, 18 levels,
 100-500 rows), both backends solve; the problem *agrees* when every level's violation norm matches,
@@ -12,6 +13,7 @@ held at that backend's own point): a backend more than 1e-6 (relative) above it 
 there; if neither is, the two answers are each optimal given upper levels that differ within the
 solvers' tolerances (DAQP's primal tolerance is 1e-9 on unit rows), and the hierarchy's
 conditioning amplified that difference. Prints one line per disagreement and the counts.
+``--problems`` takes recorded problems instead (the npz format of ``bench/lexsolve.py``).
 """
 
 from __future__ import annotations
@@ -42,15 +44,25 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--count", type=int, default=200)
     ap.add_argument("--seed", type=int, default=2023)
+    ap.add_argument("--problems", default=None)
     ap.add_argument("--cascade-option", action="append", default=[], metavar="NAME=VALUE")
     args = ap.parse_args()
     options = {k: _value(v) for k, v in (o.split("=", 1) for o in args.cascade_option)}
-    rng = np.random.default_rng(args.seed)
+    if args.problems:
+        import sys
+        from pathlib import Path
+
+        sys.path.insert(0, str(Path(__file__).parent))
+        from lexsolve import load
+
+        problems = load(args.problems)
+    else:
+        rng = np.random.default_rng(args.seed)
+        problems = [mpc_like(rng) for _ in range(args.count)]
     counts = {"agree": 0, "daqp failed": 0, "cascade failed": 0, "daqp suboptimal": 0,
               "cascade suboptimal": 0, "both suboptimal": 0, "amplified": 0}
     t_d, t_c = [], []
-    for i in range(args.count):
-        p = mpc_like(rng)
+    for i, p in enumerate(problems):
         try:
             d = solve(p, "daqp")
         except LexError as exc:
@@ -83,7 +95,8 @@ def main() -> None:
         print(f"{i:3d}: level {j}: daqp {d.violation_norms[j]:.9g} (above its own optimum by "
               f"{gaps[0]:.1e}), cascade {c.violation_norms[j]:.9g} ({gaps[1]:.1e}); largest "
               f"relative difference over the levels {rel:.1e}: {kind}", flush=True)
-    print(f"cascade options {options or 'defaults'}; {args.count} problems, seed {args.seed}")
+    print(f"cascade options {options or 'defaults'}; {len(problems)} problems, "
+          + (args.problems if args.problems else f"mpc_like, seed {args.seed}"))
     for k, v in counts.items():
         print(f"  {k:18s} {v}")
     if t_d:
