@@ -98,7 +98,7 @@ def _solve_quadprog_active(P: Array, q: Array, C: Array, lo: Array,
 
     eq = lo == up
     rows = np.arange(C.shape[0])
-    E, b, G, gl, gu = C[eq], up[eq], C[~eq], lo[~eq], up[~eq]
+    E, b, G, gl, gu = _split(C, lo, up)
     hi = np.isfinite(gu)
     lw = np.isfinite(gl)
     Ct = np.vstack([E, G[lw], -G[hi]]).T
