@@ -49,11 +49,7 @@ def main() -> None:
     args = ap.parse_args()
     options = {k: _value(v) for k, v in (o.split("=", 1) for o in args.cascade_option)}
     if args.problems:
-        import sys
-        from pathlib import Path
-
-        sys.path.insert(0, str(Path(__file__).parent))
-        from lexsolve import load
+        from lexsolve import load  # bench/ is on sys.path when this script runs
 
         problems = load(args.problems)
     else:

@@ -22,6 +22,8 @@ def _solve(p: LexProblem, backend: str):
         assert s.extras["polished"] == []
         return s
     return solve(p, backend)
+
+
 RTOL, ATOL = 1e-6, 1e-8  # agreement of per-level violation norms: |a-b| <= RTOL*|b| + ATOL
 
 

@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ProblemError, SolverError
-from .problem import LexProblem
+from .problem import Level, LexProblem
 from .solution import LexSolution, make_solution
 
 __all__ = ["solve_cascade", "OPTIONS"]
@@ -239,9 +239,8 @@ def _within(C: Array, lo: Array, up: Array, x: Array, slack: float) -> bool:
     return bool(np.all(cx >= lo - e) and np.all(cx <= up + e))
 
 
-def _polish_level(x: Array, A: Array, lo: Array, up: Array, w: Array, Ah: Array, loh: Array,
-                  uph: Array, loh0: Array, uph0: Array, side: NDArray[np.int8],
-                  rank_tol: float) -> Array | None:
+def _polish_level(x: Array, lev: Level, Ah: Array, loh: Array, uph: Array, loh0: Array,
+                  uph0: Array, side: NDArray[np.int8], rank_tol: float) -> Array | None:
     """Level ``k``'s exact optimum on the face that quadprog found active, or ``None``.
 
     ``side`` is the active set of the level's QP (rows: this level's ``m``, then the kept rows).
@@ -250,8 +249,9 @@ def _polish_level(x: Array, A: Array, lo: Array, up: Array, w: Array, Ah: Array,
     squares is an upper bound of the level cost that is tight at the optimum). The result is
     accepted only if it keeps every kept row inside its band and costs no more than ``x``.
     """
-    m = A.shape[0]
-    sk, sl = side[m:], side[:m]
+    A, lo, up = lev.A, lev.lower, lev.upper
+    w = lev.weights if lev.weights is not None else np.ones(lev.m)
+    sk, sl = side[lev.m:], side[:lev.m]
     ek = sk != 0
     E = Ah[ek]
     d = np.where(sk[ek] == -1, loh0[ek], uph0[ek])
@@ -261,13 +261,7 @@ def _polish_level(x: Array, A: Array, lo: Array, up: Array, w: Array, Ah: Array,
     y = _face_point(x, E, d, B, b, w[el], rank_tol)
     if not np.all(np.isfinite(y)) or not _within(Ah, loh, uph, y, 1e-12):
         return None
-
-    def cost(p: Array) -> float:
-        ap = A @ p
-        return float(np.sum((w * (ap - np.clip(ap, lo, up))) ** 2))
-
-    c_y, c_x = cost(y), cost(x)
-    return y if c_y <= c_x * (1.0 + 1e-8) + 1e-300 else None
+    return y if lev.cost(y) <= lev.cost(x) * (1.0 + 1e-8) + 1e-300 else None
 
 
 def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
@@ -369,14 +363,20 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     tol_k = tol  # current widening; raised tenfold (to at most tol_max) when a QP fails
     tol_max = max(tol, 1e-7)
 
-    def kept(t: float) -> tuple[Array, Array, Array]:
+    def kept_parts() -> tuple[Array, Array, Array, Array]:
+        """Rows kept from the solved levels, their unwidened bounds and ``1 + |A x*|``."""
         levs = problem.levels[: len(kept_ax)]
         if not levs:
-            return np.zeros((0, n)), np.zeros(0), np.zeros(0)
-        s = [t * (1.0 + np.abs(a)) for a in kept_ax]
+            return np.zeros((0, n)), np.zeros(0), np.zeros(0), np.zeros(0)
         return (np.vstack([lev.A for lev in levs]),
-                np.concatenate([np.minimum(lev.lower, a) - d for lev, a, d in zip(levs, kept_ax, s)]),
-                np.concatenate([np.maximum(lev.upper, a) + d for lev, a, d in zip(levs, kept_ax, s)]))
+                np.concatenate([np.minimum(lev.lower, a) for lev, a in zip(levs, kept_ax)]),
+                np.concatenate([np.maximum(lev.upper, a) for lev, a in zip(levs, kept_ax)]),
+                1.0 + np.abs(np.concatenate(kept_ax)))
+
+    def kept(t: float) -> tuple[Array, Array, Array]:
+        """The kept rows with their bounds widened by ``t (1 + |A x*|)``."""
+        Ah, lo0, up0, scale = kept_parts()
+        return Ah, lo0 - t * scale, up0 + t * scale
 
     def qp_widening(build: Any) -> tuple[Array, int]:
         nonlocal tol_k
@@ -416,9 +416,8 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
                 if step <= prox_tol * (1.0 + float(np.max(np.abs(x), initial=0.0))):
                     break
             if polish and solver == "quadprog":
-                Ah, loh, uph = kept(tol_k)
-                _a, loh0, uph0 = kept(0.0)
-                y = _polish_level(x, lev.A, lev.lower, lev.upper, w, Ah, loh, uph, loh0, uph0,
+                Ah, lo0, up0, scale = kept_parts()
+                y = _polish_level(x, lev, Ah, lo0 - tol_k * scale, up0 + tol_k * scale, lo0, up0,
                                   last_side[0], rank_tol)
                 x = x if y is None else y
                 polished.append(y is not None)
@@ -429,13 +428,13 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
         x, it = qp_widening(lambda Ah, loh, uph: (2.0 * np.eye(n), np.zeros(n), Ah, loh, uph))
         iterations += it
         if polish and solver == "quadprog":
-            Ah, loh, uph = kept(tol_k)
-            _a, loh0, uph0 = kept(0.0)
+            Ah, lo0, up0, scale = kept_parts()
             side = last_side[0]
             act = side != 0
-            y = _face_point(np.zeros(n), Ah[act], np.where(side[act] == -1, loh0[act], uph0[act]),
-                            np.zeros((0, n)), np.zeros(0), np.zeros(0), rank_tol)
-            ok = bool(np.all(np.isfinite(y)) and _within(Ah, loh, uph, y, 1e-12)
+            # the minimum-norm point of the active face: the min-norm solution of its equalities
+            y = _lstsq_min(Ah[act], np.where(side[act] == -1, lo0[act], up0[act]), rank_tol)
+            ok = bool(np.all(np.isfinite(y))
+                      and _within(Ah, lo0 - tol_k * scale, up0 + tol_k * scale, y, 1e-12)
                       and float(y @ y) <= float(x @ x) * (1.0 + 1e-12) + 1e-300)
             x = y if ok else x
             polished.append(ok)
