@@ -1,83 +1,143 @@
-"""Environment steps per second of ``ttd_gym/CrowdWalk-v0`` for each controller and preset.
+"""Environment steps per second of ``ttd_gym/CrowdWalk-v0``, as a user runs it.
 
-Runs zero-action episodes (the plain MPC baseline) on seeded paper crowds until ``--steps`` steps
-have been taken per configuration (episodes end at the first collision or at 20 s, then reset),
-and prints a table. ``--render`` also times ``render()`` in ``rgb_array`` mode.
+By default: MPC_TTD and MPC_PS, both presets, 16 people, the paper's perception errors
+(0.15 m / 0.05 m/s), zero action (the plain baselines), seeded crowds; episodes end at the first
+collision or at 20 s, then the next seed. For each configuration it prints steps/s, the median
+and 99th percentile of one ``env.step`` (wall time), and how many steps the solver's safety net
+(the retry backend) ran.
 
-    python bench/env_step.py [--steps 400] [--crowd-size 16] [--render]
+``--reference DIR`` measures a second checkout (e.g. ``git worktree add /tmp/ref 2fd9e03``) on
+exactly the same episodes in the same run, interleaved: round by round, each configuration is run
+once by this checkout and once by the reference, each in a fresh process (so both pay the same
+machine load), and the table gives both and their ratio. ``--solver-options JSON`` passes options
+to the MPC's solver in *this* checkout only (e.g. ``'{"rescue": true}'``).
+
+    python bench/env_step.py [--steps 300] [--paper-steps 40] [--rounds 2] [--reference DIR]
+                             [--solver-options JSON] [--no-errors]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
 
-import gymnasium as gym
 import numpy as np
 
-import ttd_gym  # noqa: F401  (registers the environment)
+HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def measure(controller: str, preset: str, steps: int, crowd_size: int, render: bool) -> dict[str, float]:
-    """Steps/s of one configuration, with the share of the time spent in the controller."""
-    env = gym.make(
-        "ttd_gym/CrowdWalk-v0",
-        controller=controller,
-        preset=preset,
-        crowd_size=crowd_size,
-        render_mode="rgb_array" if render else None,
-    )
+def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bool, seed: int,
+           solver_options: dict) -> dict:
+    """Run ``steps`` env steps in this process; per-step wall times and retry count."""
+    import gymnasium as gym
+
+    import ttd_gym  # noqa: F401  (registers the environment)
+
+    kwargs = {"position_error": 0.15, "velocity_error": 0.05} if errors else {}
+    if solver_options:
+        from baselines.strategies import mpc_ps, mpc_ttd
+
+        policy = mpc_ttd if controller == "mpc_ttd" else mpc_ps
+        ctrl = policy(solver_options=solver_options)
+    else:
+        ctrl = controller
+    env = gym.make("ttd_gym/CrowdWalk-v0", controller=ctrl, preset=preset, crowd_size=crowd_size, **kwargs)
     action = np.zeros(2, np.float32)
-    seed, episodes, done_steps = 0, 0, 0
-    solve = 0.0
-    render_time, frames = 0.0, 0
     env.reset(seed=seed)
-    start = time.perf_counter()
-    while done_steps < steps:
+    times = []
+    retries = 0
+    while len(times) < steps:
+        t = time.perf_counter()
         _, _, terminated, truncated, info = env.step(action)
-        solve += float(info["solve_time"])
-        done_steps += 1
-        if render and done_steps % 10 == 0:
-            t = time.perf_counter()
-            env.render()
-            render_time += time.perf_counter() - t
-            frames += 1
+        times.append(time.perf_counter() - t)
+        last = env.unwrapped._last  # the controller's ControlStep (same attribute in older checkouts)
+        retries += bool(last is not None and last.extras.get("retried", False))
         if terminated or truncated:
-            episodes += 1
             seed += 1
             env.reset(seed=seed)
-    elapsed = time.perf_counter() - start - render_time
     env.close()
-    return {
-        "steps_per_s": done_steps / elapsed,
-        "ms_per_step": 1e3 * elapsed / done_steps,
-        "solve_ms": 1e3 * solve / done_steps,
-        "episodes": episodes,
-        "render_ms": 1e3 * render_time / frames if frames else float("nan"),
-    }
+    return {"times": times, "retries": retries, "root": os.path.dirname(os.path.dirname(ttd_gym.__file__))}
+
+
+def run_in(root: str, args: argparse.Namespace, controller: str, preset: str, steps: int,
+           solver_options: dict) -> dict:
+    cmd = [sys.executable, os.path.join(HERE, "env_step.py"), "--worker", "--controller", controller,
+           "--preset", preset, "--steps", str(steps), "--crowd-size", str(args.crowd_size),
+           "--seed", str(args.seed), "--solver-options", json.dumps(solver_options)]
+    if args.no_errors:
+        cmd.append("--no-errors")
+    env = {**os.environ, "PYTHONPATH": root, "OPENBLAS_NUM_THREADS": "1"}
+    out = subprocess.run(cmd, cwd=root, env=env, check=True, capture_output=True, text=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    if os.path.realpath(result["root"]) != os.path.realpath(root):
+        raise SystemExit(f"the worker for {root} imported ttd_gym from {result['root']}")
+    return result
+
+
+def summary(times: list[float], retries: int) -> tuple[float, float, float, int]:
+    t = np.asarray(times)
+    return len(t) / t.sum(), 1e3 * float(np.median(t)), 1e3 * float(np.percentile(t, 99)), retries
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=400, help="steps per configuration")
+    parser.add_argument("--steps", type=int, default=300, help="steps per configuration and round (fine)")
+    parser.add_argument("--paper-steps", type=int, default=40, help="steps per configuration and round (paper)")
+    parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--crowd-size", type=int, default=16)
-    parser.add_argument("--render", action="store_true", help="also time rgb_array frames")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-errors", action="store_true", help="exact perception (not what users run)")
+    parser.add_argument("--reference", default=None, help="a checkout to compare against, interleaved")
+    parser.add_argument("--solver-options", default="{}", help="JSON options of this checkout's MPC solver")
+    parser.add_argument("--controllers", default="mpc_ttd,mpc_ps")
+    parser.add_argument("--presets", default="fine,paper")
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--controller", default="mpc_ttd", help=argparse.SUPPRESS)
+    parser.add_argument("--preset", default="fine", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    print(f"CrowdWalk-v0, zero action, crowd {args.crowd_size}, {args.steps} steps per row")
-    header = f"{'controller':<10} {'preset':<7} {'steps/s':>9} {'ms/step':>8} {'solve ms':>9} {'episodes':>9}"
-    if args.render:
-        header += f" {'render ms':>10}"
-    print(header)
-    print("-" * len(header))
-    for controller in ("mpc_ttd", "mpc_ps"):
-        for preset in ("fine", "paper"):
-            r = measure(controller, preset, args.steps, args.crowd_size, args.render)
-            line = (
-                f"{controller:<10} {preset:<7} {r['steps_per_s']:>9.1f} {r['ms_per_step']:>8.2f} "
-                f"{r['solve_ms']:>9.2f} {r['episodes']:>9d}"
-            )
-            if args.render:
-                line += f" {r['render_ms']:>10.1f}"
+    options = json.loads(args.solver_options)
+    if args.worker:
+        print(json.dumps(worker(args.controller, args.preset, args.steps, args.crowd_size,
+                                not args.no_errors, args.seed, options)))
+        return
+    here = os.path.dirname(HERE)
+    configs = [(c, p) for c in args.controllers.split(",") for p in args.presets.split(",")]
+    results: dict = {}
+    for _ in range(args.rounds):
+        for controller, preset in configs:
+            steps = args.steps if preset == "fine" else args.paper_steps
+            for label, root, opts in (("this", here, options), ("reference", args.reference, {})):
+                if root is None:
+                    continue
+                r = run_in(root, args, controller, preset, steps, opts)
+                acc = results.setdefault((controller, preset, label), {"times": [], "retries": 0})
+                acc["times"] += r["times"]
+                acc["retries"] += r["retries"]
+    errors = "no perception errors" if args.no_errors else "perception errors 0.15 m / 0.05 m/s"
+    print(f"CrowdWalk-v0, zero action, {args.crowd_size} people, {errors}, {args.rounds} rounds"
+          + (f"; options {options}" if options else ""))
+    head = f"{'controller':<8} {'preset':<6} {'checkout':<10} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>8} {'retries':>12}"
+    if args.reference:
+        head += f" {'speed-up':>9}"
+    print(head)
+    print("-" * len(head))
+    for controller, preset in configs:
+        base = None
+        for label in ("this", "reference"):
+            if (controller, preset, label) not in results:
+                continue
+            r = results[(controller, preset, label)]
+            sps, p50, p99, retries = summary(r["times"], r["retries"])
+            line = (f"{controller:<8} {preset:<6} {label:<10} {sps:>8.1f} {p50:>7.2f} {p99:>8.1f} "
+                    f"{retries:>5d}/{len(r['times']):<6d}")
+            if label == "this":
+                base = sps
+            elif base is not None:
+                line += f" {base / sps:>8.2f}x"
             print(line)
 
 

@@ -52,7 +52,7 @@ from .errors import ProblemError, SolverError
 from .problem import Level, LexProblem
 from .solution import LexSolution, make_solution
 
-__all__ = ["solve_cascade", "OPTIONS"]
+__all__ = ["solve_cascade", "OPTIONS", "level_qp", "solve_quadprog"]
 
 #: Options accepted by :func:`solve_cascade` and their defaults.
 OPTIONS: dict[str, Any] = {"reg": 1e-8, "min_norm": True, "qp_solver": "quadprog", "max_iter": 2000,
@@ -62,7 +62,7 @@ OPTIONS: dict[str, Any] = {"reg": 1e-8, "min_norm": True, "qp_solver": "quadprog
 Array = NDArray[np.float64]
 
 
-def _level_qp(n: int, A: Array, lo: Array, up: Array, w: Array, rho: float, centre: Array,
+def level_qp(n: int, A: Array, lo: Array, up: Array, w: Array, rho: float, centre: Array,
               Ah: Array, loh: Array, uph: Array) -> tuple[Array, Array, Array, Array, Array]:
     """Data ``(P, q, C, l, u)`` of level ``k``'s QP in ``z = (x, v)`` (cost ``0.5 z'Pz + q'z``)."""
     m = A.shape[0]
@@ -84,7 +84,7 @@ def _split(C: Array, lo: Array, up: Array) -> tuple[Array, Array, Array, Array, 
     return C[eq], up[eq], C[~eq], lo[~eq], up[~eq]
 
 
-def _solve_quadprog(P: Array, q: Array, C: Array, lo: Array, up: Array) -> tuple[Array, int]:
+def solve_quadprog(P: Array, q: Array, C: Array, lo: Array, up: Array) -> tuple[Array, int]:
     """One strictly convex QP with quadprog (``min 0.5 z'Pz + q'z``, ``lo <= C z <= up``)."""
     z, iters, _side = _solve_quadprog_active(P, q, C, lo, up)
     return z, iters
@@ -92,7 +92,7 @@ def _solve_quadprog(P: Array, q: Array, C: Array, lo: Array, up: Array) -> tuple
 
 def _solve_quadprog_active(P: Array, q: Array, C: Array, lo: Array,
                            up: Array) -> tuple[Array, int, NDArray[np.int8]]:
-    """As :func:`_solve_quadprog`, plus the active set: ``side[i]`` is ``0`` (row ``i`` of ``C``
+    """As :func:`solve_quadprog`, plus the active set: ``side[i]`` is ``0`` (row ``i`` of ``C``
     inactive), ``-1`` (at ``lo``), ``+1`` (at ``up``) or ``2`` (an equality, ``lo == up``)."""
     import quadprog  # local: importing the package must not need the solver
 
@@ -406,7 +406,7 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
             centre = np.zeros(n)
             while solves < prox_iter:
                 c_ = centre
-                z, it = qp_widening(lambda Ah, loh, uph: _level_qp(
+                z, it = qp_widening(lambda Ah, loh, uph: level_qp(
                     n, lev.A, lev.lower, lev.upper, w, rho, c_, Ah, loh, uph))
                 iterations += it
                 solves += 1

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
-from .cascade_ import _level_qp, _solve_quadprog
-from .errors import ProblemError
+from .cascade_ import level_qp, solve_quadprog
+from .errors import LexError, ProblemError
 from .problem import LexProblem
 
-__all__ = ["level_optimum"]
+__all__ = ["level_optimum", "certify", "LevelCertificate"]
 
 
 def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: float = 1e-12,
@@ -44,10 +46,46 @@ def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: 
     rho = 1e-8 * (float(np.max(w * np.linalg.norm(lev.A, axis=1), initial=0.0)) or 1.0) ** 2
     c = x.copy()
     for _ in range(max_solves):
-        z, _ = _solve_quadprog(*_level_qp(n, lev.A, lev.lower, lev.upper, w, rho, c, Ah,
+        z, _ = solve_quadprog(*level_qp(n, lev.A, lev.lower, lev.upper, w, rho, c, Ah,
                                           np.minimum(lo, ax) - d, np.maximum(up, ax) + d))
         done = np.max(np.abs(z[:n] - c), initial=0.0) <= 1e-13 * (1 + np.max(np.abs(c), initial=0.0))
         c = z[:n]
         if done:
             break
     return lev.cost(c)
+
+
+@dataclass(frozen=True)
+class LevelCertificate:
+    """One level of :func:`certify`: its cost at ``x``, its optimum given the levels above, and
+    whether the cost is within ``rtol * optimum + atol`` of it (``optimum`` None: the
+    certificate's own QP failed, ``ok`` False)."""
+
+    level: int
+    name: str
+    cost: float
+    optimum: float | None
+    ok: bool
+
+
+def certify(problem: LexProblem, x: NDArray[np.float64], *, rtol: float = 1e-6,
+            atol: float = 1e-8) -> tuple[LevelCertificate, ...]:
+    """Check every level of ``x`` against :func:`level_optimum` (the upper levels held at ``x``).
+
+    A level that costs at most ``atol`` at ``x`` is certified without a QP (no level costs less
+    than 0). ``x`` is lexicographically optimal, to these tolerances, iff every entry is ``ok``.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    out = []
+    for k, lev in enumerate(problem.levels):
+        cost = lev.cost(x)
+        if cost <= atol:
+            out.append(LevelCertificate(k, lev.name, cost, 0.0, True))
+            continue
+        try:
+            opt: float | None = level_optimum(problem, x, k)
+        except LexError:
+            opt = None
+        ok = opt is not None and cost <= opt * (1.0 + rtol) + atol
+        out.append(LevelCertificate(k, lev.name, cost, opt, ok))
+    return tuple(out)

@@ -58,7 +58,8 @@ DAQP_EXIT_FLAGS: dict[int, str] = {
     -7: "time limit", -8: "zero linear term (pass f=None)", -9: "too many active constraints",
 }
 #: Options accepted by :func:`solve_daqp` and their defaults.
-OPTIONS: dict[str, Any] = {"iter_limit": 10000, "primal_tol": 1e-9, "z_tol": 1e-7}
+OPTIONS: dict[str, Any] = {"iter_limit": 10000, "primal_tol": 1e-9, "z_tol": 1e-7, "rescue": False,
+                           "rescue_widen": 1e-9}
 
 
 def build(problem: LexProblem) -> tuple[NDArray[np.float64], NDArray[np.float64],
@@ -144,11 +145,18 @@ def solve_daqp(problem: LexProblem, x0: NDArray[np.float64] | None = None,
         xa, _fval, flag, info = daqp.solve(None, None, A, up, lo, None, bp, **kwargs)
     except Exception as exc:  # foreign errors re-raised as ours
         raise SolverError(f"daqp raised {type(exc).__name__}: {exc}") from exc
+    rescued = False
+    if flag == 3 and options["rescue"]:
+        rescue = _rescue(daqp, problem, A, up, lo, bp, kwargs, float(options["rescue_widen"]))
+        if rescue is not None:
+            xa, flag, info = rescue
+            rescued = True
     elapsed = time.perf_counter() - t0
     if flag not in (1, 2):
         raise SolverError(f"daqp failed: exit flag {flag} ({DAQP_EXIT_FLAGS.get(flag, 'unknown')}) "
                           f"after {info.get('iterations')} iterations on a problem with n = "
-                          f"{problem.n}, {problem.m} rows, {len(problem)} levels")
+                          f"{problem.n}, {problem.m} rows, {len(problem)} levels"
+                          + ("; the top-level rescue failed too" if options["rescue"] and flag == 3 else ""))
     xa = np.asarray(xa)
     if not np.all(np.isfinite(xa)):
         raise SolverError("daqp returned a non-finite x")
@@ -159,6 +167,44 @@ def solve_daqp(problem: LexProblem, x0: NDArray[np.float64] | None = None,
                           "does not solve the problem")
     return make_solution(problem, x, status="optimal", iterations=int(info["iterations"]),
                          solve_time=elapsed, backend="daqp",
-                         extras={"exitflag": int(flag), "z": z,
+                         extras={"exitflag": int(flag), "z": z, "rescued": rescued,
                                  "daqp_solve_time": float(info["solve_time"]),
                                  "daqp_setup_time": float(info["setup_time"])})
+
+
+def _rescue(daqp: Any, problem: LexProblem, A: NDArray[np.float64], up: NDArray[np.float64],
+            lo: NDArray[np.float64], bp: NDArray[np.intc], kwargs: dict[str, Any],
+            widen: float) -> tuple[NDArray[np.float64], int, dict[str, Any]] | None:
+    """Exit flag 3 after a top level that cannot be met exactly, handled by solving it first.
+
+    When the highest level is infeasible by a hair (1e-9..1e-3 on the MPC's walking + stop
+    rows, with perception errors), DAQP hardens that level's bounds shifted by slacks it rounds
+    below ``primal_tol``, and the next level is then declared infeasible. Solving the top level
+    alone gives its optimal violations; its rows become the band
+    ``[min(lower, A x*), max(upper, A x*)]`` (exact for a least-squares level, Kanoun's rule),
+    widened by ``widen (1 + |A x*|)`` (unit rows) so that the band has an interior at DAQP's
+    tolerance, and the whole hierarchy is solved again with that band as its (feasible) top
+    level. Returns ``(x, flag, info)`` of the second call, or None if it fails too (then the
+    caller reports the original exit flag).
+    """
+    top = slice(int(bp[0]), int(bp[1]))  # the first real level (after the z pin)
+    try:
+        x1, _f, flag1, _info1 = daqp.solve(None, None, A[: bp[1]], up[: bp[1]], lo[: bp[1]], None,
+                                           bp[:2].copy(), **kwargs)
+    except Exception:
+        return None
+    if flag1 not in (1, 2):
+        return None
+    ax = A[top] @ np.asarray(x1)
+    band = widen * (1.0 + np.abs(ax))
+    up2 = up.copy()
+    lo2 = lo.copy()
+    up2[top] = np.maximum(up[top], ax + band)
+    lo2[top] = np.minimum(lo[top], ax - band)
+    try:
+        xa, _f, flag, info = daqp.solve(None, None, A, up2, lo2, None, bp, **kwargs)
+    except Exception:
+        return None
+    if flag not in (1, 2):
+        return None
+    return np.asarray(xa), int(flag), info

@@ -232,7 +232,8 @@ class MPCController:
             violations=violations,
             status=status,
             solve_time=time.perf_counter() - started,
-            extras={"iterations": getattr(solution, "iterations", 0), "retried": retried},
+            extras={"iterations": getattr(solution, "iterations", 0), "retried": retried,
+                    "rescued": bool(solution is not None and solution.extras.get("rescued", False))},
         )
 
     # ---------------------------------------------------------------- helpers

@@ -218,7 +218,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Info
 
     ``time, com, com_velocity, cop, support_foot, reference_velocity, ttd, collision, fallback,
-    solver_status, solve_time (a WallTime), violations, clearance, rewards, cost, collision_count``;
+    solver_status, solver_retried, solve_time (a WallTime), violations, clearance, rewards, cost, collision_count``;
     on a step with a collision also ``collision_time, relative_velocity, robot_speed,
     normal_speed, person``.
 
@@ -552,6 +552,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
             "collision": contact is not None,
             "fallback": bool(cs.fallback) if cs is not None else False,
             "solver_status": str(cs.status) if cs is not None else "not_run",
+            "solver_retried": bool(cs.extras.get("retried", False)) if cs is not None else False,
             "solve_time": WallTime(cs.solve_time if cs is not None else 0.0),
             "violations": (
                 np.array(cs.violations, dtype=np.float64)

@@ -1,0 +1,90 @@
+"""The committed corpus of recorded MPC problems (tests/data/lexcorpus.npz, bench/record_corpus.py)."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from baselines.lexls import LexError, solve
+from baselines.lexls.check import certify
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "bench"))
+from lexcorpus import load  # noqa: E402
+
+CORPUS = os.path.join(os.path.dirname(__file__), "data", "lexcorpus.npz")
+
+
+@pytest.fixture(scope="module")
+def corpus():
+    return load(CORPUS)
+
+
+def test_corpus_covers_both_presets_strategies_and_perception_settings(corpus) -> None:
+    configs = {(m["preset"], m["strategy"], m["errors"]) for _p, m in corpus}
+    assert configs == {(p, s, e) for p in ("fine", "paper") for s in ("mpc_ps", "mpc_ttd") for e in (False, True)}
+    # every kind of DAQP failure the solver work is about is in it
+    failed = {(m["preset"], m["strategy"]) for _p, m in corpus if m["daqp"] != "ok"}
+    assert {("fine", "mpc_ttd"), ("paper", "mpc_ps"), ("paper", "mpc_ttd")} <= failed
+    assert os.path.getsize(CORPUS) < 5e6
+
+
+def test_daqp_flags_are_as_recorded(corpus) -> None:
+    """The recorded classification is reproducible (DAQP is deterministic on these problems)."""
+    for problem, meta in corpus[::7]:
+        try:
+            solve(problem, backend="daqp")
+            got = "ok"
+        except LexError as error:
+            got = "flag " + str(error).split("exit flag ", 1)[1].split(" ", 1)[0]
+        assert got == meta["daqp"]
+
+
+@pytest.mark.slow
+def test_rescue_solves_every_fine_failure_and_the_cascade_certifies_them(corpus) -> None:
+    """Every `fine` DAQP failure (exit flag 3 after a top level infeasible by a hair) is solved by
+    the top-level rescue; the reference cascade's answers to them are certified optimal."""
+    fine_failures = [(p, m) for p, m in corpus if m["preset"] == "fine" and m["daqp"] != "ok"]
+    assert len(fine_failures) >= 8
+    for problem, _meta in fine_failures:
+        rescued = solve(problem, backend="daqp", rescue=True)
+        assert rescued.extras["rescued"]
+        assert np.all(np.isfinite(rescued.x))
+        reference = solve(problem, backend="cascade")
+        assert all(c.ok for c in certify(problem, reference.x))
+
+
+def test_certify_flags_a_point_that_is_not_optimal(corpus) -> None:
+    problem, _meta = next((p, m) for p, m in corpus if m["preset"] == "fine" and m["daqp"] == "ok")
+    x = solve(problem, backend="daqp").x
+    # moving off the solution makes the objectives level (the last) cost more than its optimum
+    cert = certify(problem, x + 0.05)
+    assert not all(c.ok for c in cert)
+
+
+def test_rescue_is_off_by_default_so_committed_episodes_are_unchanged(corpus) -> None:
+    from baselines.lexls import SolverError
+
+    problem, _meta = next((p, m) for p, m in corpus if m["preset"] == "fine" and m["daqp"] != "ok")
+    with pytest.raises(SolverError, match="exit flag 3"):
+        solve(problem, backend="daqp")
+
+
+def test_env_reports_whether_the_solver_retried_on_every_step() -> None:
+    import gymnasium as gym
+
+    import ttd_gym  # noqa: F401
+
+    env = gym.make("ttd_gym/CrowdWalk-v0", crowd_size=16, position_error=0.15, velocity_error=0.05)
+    _obs, info = env.reset(seed=3)
+    seen = []
+    for _ in range(40):
+        _obs, _r, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+        assert isinstance(info["solver_retried"], bool)
+        seen.append(info["solver_retried"])
+        assert info["solver_retried"] == env.unwrapped._last.extras["retried"]
+        if terminated or truncated:
+            break
+    env.close()
