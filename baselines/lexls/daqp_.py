@@ -148,6 +148,8 @@ def solve_daqp(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     rescued = False
     if flag == 3 and options["rescue"]:
         rescue = _rescue(daqp, problem, A, up, lo, bp, kwargs, float(options["rescue_widen"]))
+        if rescue is None:
+            rescue = _rescue_by_levels(daqp, A, up, lo, bp, kwargs, float(options["rescue_widen"]))
         if rescue is not None:
             xa, flag, info = rescue
             rescued = True
@@ -208,3 +210,35 @@ def _rescue(daqp: Any, problem: LexProblem, A: NDArray[np.float64], up: NDArray[
     if flag not in (1, 2):
         return None
     return np.asarray(xa), int(flag), info
+
+
+def _rescue_by_levels(daqp: Any, A: NDArray[np.float64], up: NDArray[np.float64],
+                      lo: NDArray[np.float64], bp: NDArray[np.intc], kwargs: dict[str, Any],
+                      widen: float) -> tuple[NDArray[np.float64], int, dict[str, Any]] | None:
+    """Exit flag 3 at a lower level: the hierarchy one level at a time, each a two-group DAQP
+    call (the z pin and the levels above as one band group, then the level), each solved
+    level's rows becoming the band ``[min(lower, A x*), max(upper, A x*)]`` widened by
+    ``widen (1 + |A x*|)``. Returns ``(x, 1, info)`` or None if a level fails."""
+    up2 = up.copy()
+    lo2 = lo.copy()
+    xa = None
+    iterations = 0
+    for k in range(1, len(bp)):
+        s, e = int(bp[k - 1]), int(bp[k])
+        rows = np.r_[0:e]
+        group = np.array([int(bp[k - 1]), e], dtype=np.intc) if k > 1 else bp[:2].copy()
+        try:
+            x, _f, flag, info = daqp.solve(None, None, A[rows], up2[rows], lo2[rows], None, group, **kwargs)
+        except Exception:
+            return None
+        if flag not in (1, 2):
+            return None
+        iterations += int(info["iterations"])
+        xa = np.asarray(x)
+        ax = A[s:e] @ xa
+        band = widen * (1.0 + np.abs(ax))
+        up2[s:e] = np.maximum(up[s:e], ax + band)
+        lo2[s:e] = np.minimum(lo[s:e], ax - band)
+    if xa is None:
+        return None
+    return xa, 1, {"iterations": iterations, "solve_time": 0.0, "setup_time": 0.0}
