@@ -6,6 +6,11 @@ With ``out``, rows are appended to ``out/episodes.csv`` as episodes finish (see
 finished keys are skipped, nothing is repeated, nothing finished is lost. ``out/run.json``
 records the run's metadata (commit, time taken, preset, sample size), session by session.
 
+Interruption: the first SIGINT (Ctrl-C) stops new episodes from starting; the running ones
+finish and are saved, then :class:`KeyboardInterrupt` is raised (CLI: exit 130). A second SIGINT
+abandons the running episodes at once. An error in this process (e.g. a full disk) terminates the
+workers. ``out`` is locked (:mod:`evaluation.lock`) for the duration of the run.
+
 Executors: ``"local"`` (default, a process pool of ``workers`` processes, all cores by default,
 started with the ``spawn`` method), ``"ray"`` (tasks on a Ray cluster, the local one started if
 none is connected; needs ``pip install ttd-gym[ray]``) and ``"serial"`` (in this process, for
@@ -20,7 +25,10 @@ import datetime as _dt
 import json
 import os
 import platform
+import signal
 import subprocess
+import sys
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -30,10 +38,13 @@ from typing import Any
 
 import pandas as pd
 
-from evaluation.episode import policy_name, resolve_policy, run_episode
-from evaluation.results import COLUMNS, ResultStore, key_of, rows_to_frame, sort_results
+from evaluation.episode import ENV_ID, _controller_of, policy_name, resolve_policy, run_episode
+from evaluation.errors import EvaluationError, StorageError, WorkerDiedError
+from evaluation.lock import DirectoryLock
+from evaluation.results import SCHEMA, ResultStore, key_of, load_results, rows_to_frame, sort_results
 from evaluation.scenarios import Scenario
-from ttd_gym.errors import ConfigError, TTDGymError
+from evaluation.settings import digest, episode_settings, policy_identity, standard_json
+from ttd_gym.errors import ConfigError
 from ttd_gym.validation import check_choice, check_int
 
 __all__ = ["EXECUTORS", "EpisodeError", "Task", "evaluate", "policy_labels", "write_run_json"]
@@ -54,7 +65,7 @@ _SINGLE_THREAD = {
 }
 
 
-class EpisodeError(TTDGymError, RuntimeError):
+class EpisodeError(EvaluationError, RuntimeError):
     """One or more episodes raised; the others' rows were saved and a rerun retries the failed."""
 
 
@@ -66,11 +77,19 @@ class Task:
     spec: Any
     scenario: Scenario
     preset: str
+    settings: str = ""
 
     @property
-    def key(self) -> tuple[str, str, str]:
-        """The (policy, preset, scenario id) key of the row this task produces."""
-        return (self.name, self.preset, self.scenario.id)
+    def key(self) -> tuple[str, str, str, str]:
+        """The (policy, preset, scenario id, settings) key of the row this task produces."""
+        return (self.name, self.preset, self.scenario.id, self.settings)
+
+    def describe(self) -> str:
+        """``policy 'x' on <scenario id>``, for messages."""
+        return f"policy {self.name!r} on {self.scenario.id}"
+
+
+_RUNNER_COLUMNS = tuple(c.name for c in SCHEMA if c.name != "settings")
 
 
 def _run_task(
@@ -81,9 +100,10 @@ def _run_task(
 ) -> dict:
     """Run one task (in a worker) and check that the row is the one asked for."""
     row = runner(task.spec, task.scenario, task.preset, env_kwargs, controller=controller, name=task.name)
-    missing = [c for c in COLUMNS if c not in row]
+    missing = [c for c in _RUNNER_COLUMNS if c not in row]
     if missing:
         raise ConfigError(f"the episode runner returned a row without columns {missing}")
+    row = {**row, "settings": task.settings}
     if key_of(row) != task.key:
         raise ConfigError(f"the episode runner returned the row {key_of(row)} for the task {task.key}")
     return row
@@ -113,8 +133,8 @@ def policy_labels(policies: Any) -> list[tuple[str, Any]]:
             f"several policies are named {repeated}: pass a mapping {{label: policy}} to tell them apart"
         )
     for name in names:
-        if any(c in name for c in ",\n\r\""):
-            raise ConfigError(f"policy name {name!r} must not contain commas, quotes or newlines")
+        if any(c in name for c in ",\n\r\"") or name != name.strip():
+            raise ConfigError(f"policy name {name!r} must not contain commas, quotes, newlines or edge spaces")
     return pairs
 
 
@@ -138,30 +158,42 @@ def _git_commit() -> dict[str, Any]:
     return {"commit": commit.stdout.strip(), "dirty": bool(status.stdout.strip())}
 
 
+def _read_run_json(out: Path) -> dict[str, Any]:
+    path = out / "run.json"
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
 def write_run_json(out: Path, session: dict[str, Any]) -> dict[str, Any]:
     """Add or update ``session`` (matched on its ``session`` id) in ``out/run.json``; return it.
 
     The top level repeats the latest session's settings and sums the wall time of all sessions.
+    Written atomically through a temporary file private to this process, as standard JSON (no
+    ``Infinity``/``NaN`` tokens: non-finite floats become the strings ``"inf"``/``"nan"``).
     """
     path = out / "run.json"
-    data: dict[str, Any] = {}
-    if path.exists():
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError:
-            data = {}
-    sessions = [s for s in data.get("sessions", []) if s.get("session") != session["session"]]
+    data = _read_run_json(out)
+    sessions = [s for s in data.get("sessions", []) if isinstance(s, dict) and s.get("session") != session["session"]]
     sessions.append(session)
-    latest = {k: v for k, v in session.items() if k not in ("session", "started", "finished", "elapsed_s", "status")}
+    latest = {k: v for k, v in session.items() if k not in ("session", "started", "finished", "elapsed_s", "status", "error")}
     data = {
         **latest,
         "status": session["status"],
         "elapsed_s": sum(float(s.get("elapsed_s", 0.0)) for s in sessions),
         "sessions": sessions,
     }
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=str) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    text = json.dumps(standard_json(data), indent=2, sort_keys=True, allow_nan=False) + "\n"
+    tmp = path.with_name(f".run.json.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as error:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise StorageError(f"cannot write {path}: {error.strerror or error}") from error
     return data
 
 
@@ -172,17 +204,54 @@ def _cpu_count() -> int:
         return os.cpu_count() or 1
 
 
+class _Stop:
+    """Set by the first SIGINT: no new episode starts; the second raises KeyboardInterrupt."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.running = 0
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print(
+            f"\nttd-gym: interrupted: no new episode starts; waiting for the {self.running} running "
+            "one(s) to finish and be saved (Ctrl-C again to abandon them)",
+            file=sys.stderr,
+        )
+
+
+@contextlib.contextmanager
+def _sigint_handler(stop: _Stop) -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 # --- executors: each yields (task, row, error) as episodes finish ------------------------------
+#
+# Each keeps at most ``workers`` episodes in flight and starts none once ``stop.requested``.
 
 
-def _serial(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, workers: int) -> Iterator:
+def _serial(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, workers: int, stop: _Stop) -> Iterator:
     for task in tasks:
+        if stop.requested:
+            return
+        stop.running = 1
         try:
             row = _run_task(runner, task, env_kwargs, controller)
         except Exception as error:  # noqa: BLE001 - reported with the task, the run goes on
             yield task, None, error
         else:
             yield task, row, None
+        finally:
+            stop.running = 0
 
 
 @contextlib.contextmanager
@@ -200,28 +269,85 @@ def _single_threaded_children() -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _local(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, workers: int) -> Iterator:
+def _ignore_sigint() -> None:
+    """Worker initializer: Ctrl-C is the main process's to handle (it stops the run cleanly)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _terminate(pool: Any) -> None:
+    processes = list(getattr(pool, "_processes", {}).values())
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.terminate()
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.join(timeout=2)
+
+
+#: A pool whose worker died is replaced at most this many times in one run.
+MAX_POOL_RESTARTS = 3
+
+
+def _local(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, workers: int, stop: _Stop) -> Iterator:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     context = multiprocessing.get_context("spawn")
+    queue = list(reversed(tasks))
+    restarts = 0
     with _single_threaded_children():
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_ignore_sigint)
+        running: dict[Any, Task] = {}
+        clean = False
         try:
-            futures = {pool.submit(_run_task, runner, t, env_kwargs, controller): t for t in tasks}
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            while True:
+                while queue and not stop.requested and len(running) < workers:
+                    task = queue.pop()
+                    running[pool.submit(_run_task, runner, task, env_kwargs, controller)] = task
+                stop.running = len(running)
+                if not running:
+                    break
+                done, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
+                broken = False
                 for future in done:
+                    task = running.pop(future)
                     error = future.exception()
-                    if isinstance(error, KeyboardInterrupt):
-                        raise error
-                    yield futures[future], (None if error else future.result()), error
+                    if isinstance(error, BrokenProcessPool):
+                        broken = True
+                        running[future] = task  # reported below with the others
+                        continue
+                    yield task, (None if error else future.result()), error
+                if broken:
+                    victims = list(running.values())
+                    running.clear()
+                    names = "; ".join(t.describe() for t in victims)
+                    for task in victims:
+                        yield task, None, WorkerDiedError(
+                            f"a worker process died (killed, out of memory or a native crash) while "
+                            f"running {len(victims)} episode(s): {names}; which one caused it is unknown"
+                        )
+                    _terminate(pool)
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    restarts += 1
+                    if restarts > MAX_POOL_RESTARTS:
+                        for task in reversed(queue):
+                            yield task, None, WorkerDiedError(
+                                f"not started: worker processes died {restarts} times in this run"
+                            )
+                        queue.clear()
+                        break
+                    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_ignore_sigint)
+            clean = True
         finally:
-            pool.shutdown(wait=False, cancel_futures=True)
+            if clean:
+                pool.shutdown(wait=True)
+            else:  # an error here or a second Ctrl-C: nothing more is worth waiting for
+                _terminate(pool)
+                pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _ray(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, workers: int) -> Iterator:
+def _ray(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, workers: int, stop: _Stop) -> Iterator:
     try:
         import ray
     except ImportError as error:
@@ -233,25 +359,35 @@ def _ray(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, wo
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         started = True
     try:
+        capacity = max(int(ray.cluster_resources().get("CPU", workers)), 1)
         remote = ray.remote(num_cpus=1)(_run_task)
         runner_ref = ray.put(runner)
-        refs = {remote.remote(runner_ref, t, env_kwargs, controller): t for t in tasks}
-        pending = list(refs)
+        queue = list(reversed(tasks))
+        refs: dict[Any, Task] = {}
         try:
-            while pending:
-                done, pending = ray.wait(pending, num_returns=1)
+            while True:
+                while queue and not stop.requested and len(refs) < capacity:
+                    task = queue.pop()
+                    refs[remote.remote(runner_ref, task, env_kwargs, controller)] = task
+                stop.running = len(refs)
+                if not refs:
+                    break
+                done, _ = ray.wait(list(refs), num_returns=1, timeout=0.2)
                 for ref in done:
+                    task = refs.pop(ref)
                     try:
                         row = ray.get(ref)
                     except ray.exceptions.RayTaskError as error:
                         cause = error.as_instanceof_cause()
                         if isinstance(cause, KeyboardInterrupt):
                             raise KeyboardInterrupt from None
-                        yield refs[ref], None, cause
+                        yield task, None, cause
+                    except ray.exceptions.RayError as error:
+                        yield task, None, WorkerDiedError(f"the Ray worker running {task.describe()} failed: {error}")
                     else:
-                        yield refs[ref], row, None
+                        yield task, row, None
         finally:
-            for ref in pending:
+            for ref in refs:
                 ray.cancel(ref, force=True)
     finally:
         if started:
@@ -259,6 +395,67 @@ def _ray(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, wo
 
 
 _EXECUTOR_FUNCTIONS = {"local": _local, "ray": _ray, "serial": _serial}
+
+
+def _check_out(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"out {os.fspath(out)!r} is an existing file, not a directory: choose a directory")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"out {os.fspath(out)!r} lies under the file {os.fspath(parent)!r}")
+            break
+
+
+def _check_env_kwargs(env_kwargs: Mapping[str, Any], preset: str, controllers: set[str]) -> None:
+    """Build the environment once per controller so that a bad env argument fails before any work."""
+    import gymnasium
+
+    import ttd_gym  # noqa: F401  (registers the environment)
+
+    for reserved in ("controller", "preset", "crowd_size", "position_error", "velocity_error", "render_mode"):
+        if reserved in env_kwargs:
+            raise ConfigError(
+                f"env_kwargs must not set {reserved!r}: the harness sets it from the policy, the "
+                "preset argument and the scenario"
+            )
+    for controller in sorted(controllers):
+        try:
+            env = gymnasium.make(ENV_ID, controller=controller, preset=preset, **env_kwargs)
+        except TypeError as error:
+            raise ConfigError(f"bad env_kwargs {dict(env_kwargs)!r}: {error}") from None
+        env.close()
+
+
+def _describe_settings(settings: Mapping[str, Any] | None) -> str:
+    if settings is None:
+        return "settings not recorded (rows written before ttd-gym recorded them)"
+    return json.dumps(settings, sort_keys=True)
+
+
+def _check_settings(out: Path, existing: pd.DataFrame, wanted: Mapping[tuple[str, str], tuple[str, dict]]) -> None:
+    """Refuse to add rows next to rows of the same (policy, preset) made with other settings."""
+    if existing.empty:
+        return
+    known: dict[str, Any] = {}
+    for session in _read_run_json(out).get("sessions", []):
+        if isinstance(session, dict) and isinstance(session.get("settings"), dict):
+            known.update(session["settings"])
+    groups = existing.groupby(["policy", "preset"])["settings"].unique()
+    for (name, preset), digests in groups.items():
+        if (name, preset) not in wanted:
+            continue
+        mine, description = wanted[(name, preset)]
+        others = [d for d in digests if d != mine]
+        if others:
+            theirs = others[0]
+            count = int(((existing["policy"] == name) & (existing["preset"] == preset) & (existing["settings"] == theirs)).sum())
+            raise ConfigError(
+                f"{out / 'episodes.csv'} holds {count} episode(s) of policy {name!r} (preset {preset}) made "
+                f"with other settings: {_describe_settings(known.get(theirs) if theirs else None)}; this run's "
+                f"settings: {_describe_settings(description)}. Use another --out directory (or remove "
+                "that directory's episodes.csv) rather than mixing them"
+            )
 
 
 def evaluate(
@@ -283,23 +480,28 @@ def evaluate(
         scenarios: the scenarios (e.g. :func:`evaluation.scenarios.paper_grid`).
         preset: the discretisation preset, ``"fine"`` or ``"paper"``.
         out: a directory for ``episodes.csv`` and ``run.json``; rows already there are reused
-            (resume). ``None``: results are kept in memory only.
+            (resume) if they were made with the same settings (:mod:`evaluation.settings`),
+            otherwise ConfigError. ``None``: results are kept in memory only.
         executor: ``"local"`` (process pool), ``"ray"`` or ``"serial"``.
         workers: processes (``local``) or CPUs (a Ray instance started here); all cores if None.
         progress: show a tqdm progress bar with ETA (on stderr).
-        env_kwargs: extra environment keyword arguments (e.g. ``{"max_time": 5.0}``).
+        env_kwargs: extra environment keyword arguments (e.g. ``{"max_time": 5.0}``); with the
+            default runner they are checked by building the environment before any episode.
         controller: env controller for policies without a ``controller`` attribute.
-        metadata: extra entries for ``run.json`` (e.g. the grid's ``crowds_per_condition``).
+        metadata: extra entries for ``run.json`` (e.g. the grid's ``crowds_per_condition``); a
+            ``base_seed`` entry is also part of the episodes' settings.
         runner: the function that runs one episode (default :func:`run_episode`); it must be
             picklable for the ``local`` and ``ray`` executors.
 
     Returns:
-        The rows of these (policy, preset, scenario) keys, in the order of
+        The rows of these (policy, preset, scenario, settings) keys, in the order of
         :data:`evaluation.results.SORT_COLUMNS`, columns as in :data:`evaluation.results.COLUMNS`.
 
     Raises:
-        ConfigError: bad arguments. EpisodeError: some episodes raised (the rest are saved).
-        KeyboardInterrupt: re-raised after the finished rows are saved.
+        ConfigError: bad arguments, or ``out`` holds rows made with other settings.
+        EpisodeError: some episodes raised (the rest are saved). StorageError: ``out`` cannot be
+        written (``run.json`` records the failure). RunLockedError: another run uses ``out``.
+        KeyboardInterrupt: re-raised after the finished (and the running) episodes are saved.
     """
     from tqdm.auto import tqdm
 
@@ -317,15 +519,70 @@ def evaluate(
     ids = [s.id for s in scenarios]
     if len(set(ids)) != len(ids):
         raise ConfigError("the scenarios contain duplicates")
+    if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
+        raise ConfigError(f"env_kwargs must be a dict or None, got {env_kwargs!r}")
     env_kwargs = dict(env_kwargs or {})
+    out_path = Path(out) if out is not None else None
+    if out_path is not None:
+        _check_out(out_path)
+    metadata = dict(metadata or {})
+    base_seed = metadata.get("base_seed")
     pairs = policy_labels(policies)
-    tasks = [Task(name, spec, s, preset) for name, spec in pairs for s in scenarios]
+    settings: dict[tuple[str, str], tuple[str, dict]] = {}
+    controllers: set[str] = set()
+    for name, spec in pairs:
+        policy = resolve_policy(spec)
+        runs_on = _controller_of(policy, controller)
+        controllers.add(runs_on)
+        description = episode_settings(policy_identity(spec, policy), runs_on, env_kwargs, base_seed)
+        settings[(name, preset)] = (digest(description), description)
+    if runner is run_episode:
+        _check_env_kwargs(env_kwargs, preset, controllers)
+    tasks = [Task(name, spec, s, preset, settings[(name, preset)][0]) for name, spec in pairs for s in scenarios]
     wanted = {t.key for t in tasks}
 
-    store = ResultStore(Path(out) / "episodes.csv") if out is not None else None
+    lock = DirectoryLock(out_path) if out_path is not None else None
+    if lock is not None:
+        try:
+            out_path.mkdir(parents=True, exist_ok=True)  # type: ignore[union-attr]
+        except OSError as error:
+            raise StorageError(f"cannot create the output directory {out_path}: {error.strerror or error}") from error
+        lock.acquire()
+    try:
+        return _evaluate_locked(
+            tasks, wanted, pairs, settings, scenarios, preset, out_path, executor, n_workers,
+            progress, env_kwargs, controller, metadata, runner, tqdm,
+        )
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _evaluate_locked(
+    tasks: list[Task],
+    wanted: set[tuple[str, str, str, str]],
+    pairs: list[tuple[str, Any]],
+    settings: Mapping[tuple[str, str], tuple[str, dict]],
+    scenarios: list[Scenario],
+    preset: str,
+    out: Path | None,
+    executor: str,
+    n_workers: int,
+    progress: bool,
+    env_kwargs: dict[str, Any],
+    controller: str | None,
+    metadata: Mapping[str, Any],
+    runner: Runner,
+    tqdm: Any,
+) -> pd.DataFrame:
+    import ttd_gym
+
+    store = ResultStore(out / "episodes.csv") if out is not None else None
     rows: list[dict] = []
-    done_keys: set[tuple[str, str, str]] = set()
+    done_keys: set[tuple[str, str, str, str]] = set()
     if store is not None:
+        if store.path.exists():
+            _check_settings(out, load_results(store.path), settings)  # type: ignore[arg-type]
         existing = store.open()
         done_keys = {key_of(r) for r in existing.to_dict("records")}
     # crowd index first (stable: grid order within an index), so that a run stopped part way
@@ -347,28 +604,37 @@ def evaluate(
         "executor": executor,
         "workers": n_workers,
         "env_kwargs": env_kwargs,
+        "settings": {d: description for d, description in settings.values()},
         "python": platform.python_version(),
         "ttd_gym": ttd_gym.__version__,
-        **dict(metadata or {}),
+        **dict(metadata),
     }
 
-    def record(status: str, completed: int) -> None:
+    def record(status: str, completed: int, error: BaseException | None = None) -> None:
         if out is not None:
             write_run_json(
-                Path(out),
+                out,
                 {
                     **session,
                     "status": status,
                     "completed_this_session": completed,
                     "finished": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
                     "elapsed_s": round(time.perf_counter() - clock, 3),
+                    **({"error": f"{type(error).__name__}: {error}"} if error is not None else {}),
                 },
             )
 
     failures: list[tuple[Task, BaseException]] = []
     completed = 0
     status = "error"
-    record("running", 0)
+    problem: BaseException | None = None
+    stop = _Stop()
+    try:
+        record("running", 0)
+    except StorageError:
+        if store is not None:
+            store.close()
+        raise
     bar = tqdm(
         total=len(tasks),
         initial=len(tasks) - len(todo),
@@ -378,43 +644,60 @@ def evaluate(
         dynamic_ncols=True,
     )
     run = _EXECUTOR_FUNCTIONS[executor]
-    iterator = run(todo, runner, env_kwargs, controller, min(n_workers, len(todo))) if todo else iter(())
-    try:
-        for task, row, error in iterator:
-            if error is not None:
-                failures.append((task, error))
-                bar.set_postfix(failed=len(failures))
-                continue
+    with _sigint_handler(stop):
+        iterator = run(todo, runner, env_kwargs, controller, min(n_workers, len(todo)), stop) if todo else iter(())
+        try:
+            for task, row, error in iterator:
+                if error is not None:
+                    failures.append((task, error))
+                    bar.set_postfix(failed=len(failures))
+                    continue
+                if store is not None:
+                    store.append(row)
+                else:
+                    rows.append(row)
+                completed += 1
+                bar.update(1)
+            if stop.requested:
+                raise KeyboardInterrupt
+            status = "failed" if failures else "complete"
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
+        except BaseException as error:
+            problem = error
+            raise
+        finally:
+            close = getattr(iterator, "close", None)
+            if close is not None:
+                close()
+            bar.close()
             if store is not None:
-                store.append(row)
-            else:
-                rows.append(row)
-            completed += 1
-            bar.update(1)
-        status = "failed" if failures else "complete"
-    except KeyboardInterrupt:
-        status = "interrupted"
-        raise
-    finally:
-        close = getattr(iterator, "close", None)
-        if close is not None:
-            close()
-        bar.close()
-        if store is not None:
-            store.close()
-        record(status, completed)
+                store.close()
+            try:
+                record(status, completed, problem)
+            except StorageError as error:
+                if problem is None:
+                    raise
+                print(f"ttd-gym: also failed to record the failure in run.json: {error}", file=sys.stderr)
 
     if failures:
-        task, error = failures[0]
+        died = [t for t, e in failures if isinstance(e, WorkerDiedError)]
+        task, error = next(((t, e) for t, e in failures if not isinstance(e, WorkerDiedError)), failures[0])
+        detail = (
+            f"{task.describe()}: {type(error).__name__}: {error}"
+            if not isinstance(error, WorkerDiedError)
+            else f"{error}"
+        )
+        extra = f"; {len(died)} of them because a worker process died" if died and not isinstance(error, WorkerDiedError) else ""
         raise EpisodeError(
-            f"{len(failures)} episode(s) failed and were not recorded (a rerun retries them); first: "
-            f"policy {task.name!r} on {task.scenario.id}: {type(error).__name__}: {error}"
+            f"{len(failures)} episode(s) failed and were not recorded (a rerun retries them){extra}; first: {detail}"
         ) from error
 
     if store is not None:
         table = store.read()
     else:
         table = rows_to_frame(rows)
-    keys = list(zip(table["policy"], table["preset"], table["scenario"], strict=True))
+    keys = list(zip(table["policy"], table["preset"], table["scenario"], table["settings"], strict=True))
     table = table[[k in wanted for k in keys]]
     return sort_results(table)

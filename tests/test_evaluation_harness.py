@@ -15,6 +15,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -41,15 +42,24 @@ class FakePolicy:
         return np.zeros(2), state
 
 
-def fake_runner(spec, scenario, preset, env_kwargs, *, controller=None, name=None):
-    """A deterministic row from (policy, scenario): a function of the seed and the policy only."""
-    env_kwargs = dict(env_kwargs or {})
-    if env_kwargs.get("sleep"):
-        time.sleep(env_kwargs["sleep"])
-    if env_kwargs.get("interrupt_at") == scenario.crowd_index:
+def fake_runner(
+    spec, scenario, preset, env_kwargs, *, controller=None, name=None,
+    sleep=0.0, interrupt_at=None, fail_at=None, die_at=None,
+):
+    """A deterministic row from (policy, scenario): a function of the seed and the policy only.
+
+    The fault hooks (bind them with functools.partial, so that they are not env settings): sleep
+    [s] per episode; at crowd index ``interrupt_at`` raise KeyboardInterrupt, at ``fail_at``
+    raise RuntimeError, at ``die_at`` kill the worker process (``os._exit``).
+    """
+    if sleep:
+        time.sleep(sleep)
+    if interrupt_at == scenario.crowd_index:
         raise KeyboardInterrupt
-    if env_kwargs.get("fail_at") == scenario.crowd_index:
+    if fail_at == scenario.crowd_index:
         raise RuntimeError("synthetic failure")
+    if die_at == scenario.crowd_index and spec.name == "beta":
+        os._exit(3)
     rng = np.random.default_rng([scenario.seed, len(spec.name)])
     collided = bool(rng.random() < spec.risk * scenario.crowd_size / 32)
     t = float(rng.uniform(5, 20)) if collided else math.nan
@@ -149,7 +159,7 @@ def test_store_round_trips_rows_exactly_and_repairs_a_truncated_line(tmp_path):
     back = load_results(path)
     assert list(back.columns) == list(COLUMNS)
     assert back["collided"].dtype == bool and back["seed"].dtype == np.int64
-    expected = pd.DataFrame(rows)
+    expected = pd.DataFrame(rows).assign(settings="")
     pd.testing.assert_frame_equal(back, expected[list(COLUMNS)], check_dtype=False)
     assert np.isinf(back["min_ttd"]).any()  # inf survives
     with open(path, "a") as f:
@@ -202,8 +212,7 @@ def test_keyboard_interrupt_then_resume_gives_the_uninterrupted_table(tmp_path):
             out=out,
             executor="serial",
             progress=False,
-            env_kwargs={"interrupt_at": 2},
-            runner=fake_runner,
+            runner=partial(fake_runner, interrupt_at=2),
         )
     saved = load_results(out)
     assert 0 < len(saved) < len(reference)
@@ -235,10 +244,11 @@ def test_killed_subprocess_run_resumes_to_the_same_table(tmp_path):
     out = tmp_path / "killed"
     script = textwrap.dedent(
         f"""
+        from functools import partial
         from evaluation.harness import evaluate
         from test_evaluation_harness import POLICIES, fake_runner, small_grid
         evaluate(POLICIES, small_grid(4), out={str(out)!r}, executor="local", workers=2,
-                 progress=False, env_kwargs={{"sleep": 0.15}}, runner=fake_runner)
+                 progress=False, runner=partial(fake_runner, sleep=0.15))
         """
     )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), str(ROOT)])}
@@ -262,7 +272,7 @@ def test_a_failing_episode_is_reported_and_retried_on_rerun(tmp_path):
     with pytest.raises(EpisodeError, match="synthetic failure"):
         evaluate(
             POLICIES, scenarios, out=tmp_path, executor="serial", progress=False,
-            env_kwargs={"fail_at": 1}, runner=fake_runner,
+            runner=partial(fake_runner, fail_at=1),
         )
     assert len(load_results(tmp_path)) == len(POLICIES) * len(scenarios) // 2
     df = evaluate(POLICIES, scenarios, out=tmp_path, executor="serial", progress=False, runner=fake_runner)
@@ -294,7 +304,7 @@ def test_interrupted_status_and_sessions_in_run_json(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         evaluate(
             POLICIES, small_grid(2), out=tmp_path, executor="serial", progress=False,
-            env_kwargs={"interrupt_at": 1}, runner=fake_runner, metadata={"crowds_per_condition": 2},
+            runner=partial(fake_runner, interrupt_at=1), metadata={"crowds_per_condition": 2},
         )
     assert json.loads((tmp_path / "run.json").read_text())["status"] == "interrupted"
     evaluate(POLICIES, small_grid(2), out=tmp_path, executor="serial", progress=False, runner=fake_runner)
