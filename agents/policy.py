@@ -12,6 +12,15 @@ A trained model is ``DIR/model.zip`` (stable-baselines3's archive) next to ``DIR
      "versions": {"ttd_gym": ..., "stable_baselines3": ..., "torch": ..., "gymnasium": ...,
                   "numpy": ..., "python": ...}}
 
+Loading is safe by default: SB3 stores some entries of the archive's ``data`` as cloudpickle
+(``:serialized:``), and unpickling them would run whatever code a crafted file holds. :func:`load`
+never unpickles them: it rebuilds each one it knows (the policy and buffer classes from the
+algorithm, the spaces from ``model.json`` and the environment, schedules from their recorded
+constants, run-time buffers as None) and refuses an archive with any other serialized entry. The
+weights (``*.pth``) are read by ``torch.load(weights_only=True)``, which admits tensors only. An
+archive that needs real unpickling (e.g. a custom policy class) loads only with ``trust=True``
+(``ttd-gym evaluate --trust-model``), with a warning.
+
 Only this module and :mod:`agents.training` import torch / stable-baselines3, lazily.
 """
 
@@ -19,7 +28,10 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+import re
+import warnings
+import zipfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -121,6 +133,7 @@ class LearnedPolicy:
         self.name: str = name or str(self.metadata.get("name") or f"{self.algo}_{self.controller}")
         self._shape = tuple(int(n) for n in self.metadata["observation"]["shape"])
         self._layout_id = str(self.metadata["observation"]["layout_id"])
+        self.trusted = False  # loaded with trust=True (full unpickling)
 
     def __repr__(self) -> str:
         return f"LearnedPolicy({self.name!r}, algo={self.algo!r}, controller={self.controller!r}, preset={self.preset!r})"
@@ -128,7 +141,7 @@ class LearnedPolicy:
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         if self.path is None:
             raise ConfigError(f"policy {self.name!r} has no saved file and cannot be pickled; save it first")
-        return (load, (os.fspath(self.path), None, self.name))
+        return (load, (os.fspath(self.path), None, self.name, self.trusted))
 
     def reset(self, seed: int | None = None) -> None:
         """Seed the model's random generators (used by ``deterministic=False`` only)."""
@@ -152,26 +165,118 @@ class LearnedPolicy:
         return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
-def load(path: str | os.PathLike, env_kwargs: Mapping[str, Any] | None = None, name: str | None = None) -> LearnedPolicy:
-    """Load a saved model (its .zip or its directory) on the CPU.
+_CONSTANT = re.compile(r"val=([-+0-9.eE]+)")
+
+
+def _schedule(entry: Mapping[str, Any], fallback: float) -> Any:
+    from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule
+
+    match = _CONSTANT.search(str(entry.get("value_schedule", "")))
+    return FloatSchedule(ConstantSchedule(float(match.group(1)) if match else float(fallback)))
+
+
+def _safe_objects(zip_path: Path, meta: Mapping[str, Any], cls: Any) -> dict[str, Any]:
+    """Replacements for every ``:serialized:`` entry of the archive, built without unpickling."""
+    import gymnasium
+    from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
+
+    try:
+        with zipfile.ZipFile(zip_path) as archive:
+            data = json.loads(archive.read("data").decode("utf-8"))
+    except (OSError, KeyError, UnicodeDecodeError, ValueError, zipfile.BadZipFile) as error:
+        raise ModelLoadError(f"cannot read model {os.fspath(zip_path)!r} ({type(error).__name__}: {error})") from error
+    if not isinstance(data, dict):
+        raise ModelLoadError(f"model {os.fspath(zip_path)!r}: its 'data' entry is not a JSON object")
+
+    def observation_space() -> Any:
+        import ttd_gym  # noqa: F401  (registers the environment)
+
+        kwargs = {k: v for k, v in dict(meta.get("env_kwargs") or {}).items() if k != "render_mode"}
+        env = gymnasium.make(str(meta.get("env_id", "ttd_gym/CrowdWalk-v0")), controller=meta["controller"], preset=meta["preset"], **kwargs)
+        try:
+            return env.observation_space
+        finally:
+            env.close()
+
+    def action_space() -> Any:
+        spec = meta.get("action_space") or {}
+        return gymnasium.spaces.Box(
+            low=np.asarray(spec["low"], dtype=np.float32), high=np.asarray(spec["high"], dtype=np.float32), dtype=np.float32
+        )
+
+    rate = float(data.get("learning_rate", 3e-4)) if isinstance(data.get("learning_rate"), (int, float)) else 3e-4
+    builders: dict[str, Callable[[Mapping[str, Any]], Any]] = {
+        "policy_class": lambda _: cls.policy_aliases["MlpPolicy"],
+        "observation_space": lambda _: observation_space(),
+        "action_space": lambda _: action_space(),
+        "rollout_buffer_class": lambda _: RolloutBuffer,
+        "replay_buffer_class": lambda _: ReplayBuffer,
+        "lr_schedule": lambda e: _schedule(e, rate),
+        "clip_range": lambda e: _schedule(e, 0.2),
+        "_last_obs": lambda _: None,
+        "_last_episode_starts": lambda _: None,
+        "_last_original_obs": lambda _: None,
+        "ep_info_buffer": lambda _: None,
+        "ep_success_buffer": lambda _: None,
+    }
+    objects: dict[str, Any] = {}
+    for key, entry in data.items():
+        if isinstance(entry, dict) and ":serialized:" in entry:
+            if key not in builders:
+                raise ModelLoadError(
+                    f"model {os.fspath(zip_path)!r} stores {key!r} as pickled code, which ttd-gym does not "
+                    "unpickle; if you trust the file's origin, load it with trust=True (ttd-gym "
+                    "evaluate --trust-model)"
+                )
+            try:
+                objects[key] = builders[key](entry)
+            except (KeyError, TypeError, ValueError) as error:
+                raise ModelLoadError(f"model {os.fspath(zip_path)!r}: cannot rebuild {key!r} from model.json ({error})") from error
+    return objects
+
+
+def load(
+    path: str | os.PathLike,
+    env_kwargs: Mapping[str, Any] | None = None,
+    name: str | None = None,
+    trust: bool = False,
+) -> LearnedPolicy:
+    """Load a saved model (its .zip or its directory) on the CPU, without unpickling anything.
 
     The model's stored observation layout must be the one that ``CrowdWalk-v0`` produces now with
     ``env_kwargs`` (default: the environment's defaults, which is what the evaluation harness
     runs, e.g. ``observed_zones=8``); otherwise :class:`ModelMismatchError`. A missing or corrupt
     archive or metadata raises :class:`ModelLoadError`. ``name`` overrides the recorded name.
+    ``trust=True`` lets stable-baselines3 unpickle the archive's serialized entries (this runs
+    code from the file: only for archives you trust) and warns.
     """
+    if not isinstance(trust, bool):
+        raise ConfigError(f"trust must be True or False, got {trust!r}")
     zip_path = _zip_path(path)
     meta = read_metadata(metadata_path(zip_path))
     check_layout(meta, layout_of_env(env_kwargs), os.fspath(zip_path))
     cls = algo_class(str(meta["algo"]))
+    if trust:
+        warnings.warn(
+            f"loading {os.fspath(zip_path)!r} with trust=True: stable-baselines3 unpickles its serialized "
+            "entries, which runs any code the file holds",
+            UserWarning,
+            stacklevel=2,
+        )
+        custom: dict[str, Any] | None = None
+    else:
+        custom = _safe_objects(zip_path, meta, cls)
     try:
-        model = cls.load(os.fspath(zip_path), device="cpu")
+        model = cls.load(os.fspath(zip_path), device="cpu", custom_objects=custom)
     except Exception as error:  # SB3 raises zipfile, pickle, torch and key errors alike
-        raise ModelLoadError(f"cannot load model {os.fspath(zip_path)!r} ({type(error).__name__}: {error})") from error
+        hint = "" if trust else "; if it needs its pickled entries and you trust its origin, load it with trust=True"
+        raise ModelLoadError(f"cannot load model {os.fspath(zip_path)!r} ({type(error).__name__}: {error}){hint}") from error
     space = model.observation_space
     if tuple(space.shape) != tuple(meta["observation"]["shape"]):
         raise ModelMismatchError(
             f"model {os.fspath(zip_path)!r}: its network takes observations of shape {tuple(space.shape)} "
             f"but its metadata says {meta['observation']['layout_id']} (shape {tuple(meta['observation']['shape'])})"
         )
-    return LearnedPolicy(model, meta, zip_path, name=name)
+    policy = LearnedPolicy(model, meta, zip_path, name=name)
+    policy.trusted = trust
+    return policy

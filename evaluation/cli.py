@@ -5,6 +5,7 @@ Subcommands::
     ttd-gym evaluate [--policy P ...] [--preset fine|paper] [--crowds-per-condition K] [--seed S]
                      [--executor local|ray|serial] [--workers W] [--out DIR]
     ttd-gym report DIR
+    ttd-gym repair DIR
     ttd-gym render [--policy P] [--seed S] [--crowd-size Z] ... --out FILE.gif|FILE.mp4
 
 Other packages add subcommands without editing this file's logic: either call
@@ -106,6 +107,11 @@ def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default ./{DEFAULT_OUT})")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--trust-model",
+        action="store_true",
+        help="load saved models with full unpickling (runs code from the archive: only for files you trust)",
+    )
     return _evaluate
 
 
@@ -134,6 +140,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     policies = args.policy or list(DEFAULT_POLICIES)
+    if args.trust_model:
+        from evaluation.episode import trusted_model_specs
+
+        policies = trusted_model_specs(policies)
     policy_labels(policies)  # unknown policies fail here, before anything is written
     out = Path(args.out)
     print(
@@ -173,6 +183,25 @@ def _report(args: argparse.Namespace) -> int:
     from evaluation.report import write_report
 
     print(write_report(args.directory))
+    return 0
+
+
+# --- repair --------------------------------------------------------------------------------------
+
+
+def _build_repair(parser: argparse.ArgumentParser) -> Handler:
+    parser.add_argument("directory", help="an evaluation directory (with episodes.csv)")
+    return _repair
+
+
+def _repair(args: argparse.Namespace) -> int:
+    from evaluation.results import drop_bad_lines
+
+    dropped = drop_bad_lines(args.directory)
+    for number, problem in dropped:
+        where = f"line {number}" if number else "last line"
+        print(f"moved {where}: {problem}", file=sys.stderr)
+    print(f"{args.directory}: {len(dropped)} bad line(s) moved to episodes.rejected.csv")
     return 0
 
 
@@ -238,6 +267,7 @@ def _render(args: argparse.Namespace) -> int:
 
 register_subcommand("evaluate", "run policies on the scenario grid, write results and a report", _build_evaluate)
 register_subcommand("report", "re-draw report.md and its figures from saved results", _build_report)
+register_subcommand("repair", "move the invalid lines of episodes.csv to episodes.rejected.csv", _build_repair)
 register_subcommand("render", "draw one episode to a GIF or MP4", _build_render)
 register_subcommand("train", "train PPO/SAC on top of an MPC (needs ttd-gym[rl])", "agents.cli:build_train")
 

@@ -3,7 +3,9 @@
 Policy specifications (``policy_spec``) accepted everywhere in :mod:`evaluation`:
 
 * a name in ``baselines.names()`` (``"mpc_ps"``, ``"mpc_ttd"``): ``baselines.make(name)``;
-* a path to a saved model, a ``.zip`` file or a directory: ``agents.load(path)``;
+* a path to a saved model, a ``.zip`` file or a directory: ``agents.load(path)`` (safe: nothing
+  is unpickled); :class:`TrustedModel` ``(path)`` loads it with ``trust=True`` (full unpickling,
+  ``ttd-gym evaluate --trust-model``);
 * a policy object with ``predict(observation, state=None, episode_start=None, deterministic=True)
   -> (action, state)`` (SB3's ``PolicyPredictor``), ``name`` and optionally ``controller``,
   ``preset`` and ``reset(seed=None)``. It must be picklable to run in worker processes.
@@ -18,7 +20,8 @@ import difflib
 import math
 import os
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +32,8 @@ from ttd_gym.errors import ConfigError
 
 __all__ = [
     "DEFAULT_CONTROLLER",
+    "TrustedModel",
+    "trusted_model_specs",
     "ENV_ID",
     "policy_name",
     "resolve_policy",
@@ -43,6 +48,25 @@ DEFAULT_CONTROLLER = "mpc_ttd"
 _CACHE: dict[str, Any] = {}
 
 
+@dataclass(frozen=True)
+class TrustedModel:
+    """A saved model to load with ``agents.load(path, trust=True)``: SB3 unpickles its archive.
+
+    Only for files whose origin you trust: unpickling runs any code the file holds.
+    """
+
+    path: str
+
+
+def trusted_model_specs(specs: Sequence[Any]) -> list[Any]:
+    """``specs`` with every saved-model path wrapped in :class:`TrustedModel` (baselines kept)."""
+    names = set(_baseline_names())
+    return [
+        TrustedModel(os.fspath(s)) if isinstance(s, (str, os.PathLike)) and os.fspath(s) not in names else s
+        for s in specs
+    ]
+
+
 def _baseline_names() -> list[str]:
     import baselines
 
@@ -51,6 +75,15 @@ def _baseline_names() -> list[str]:
 
 def resolve_policy(spec: Any) -> Any:
     """The policy object a specification stands for (see the module docstring)."""
+    if isinstance(spec, TrustedModel):
+        key = f"trusted:{spec.path}"
+        if key not in _CACHE:
+            if not Path(spec.path).exists():
+                raise ConfigError(f"policy {spec.path!r}: no saved model at that path")
+            import agents
+
+            _CACHE[key] = agents.load(spec.path, trust=True)
+        return _CACHE[key]
     if isinstance(spec, os.PathLike):
         spec = os.fspath(spec)
     if isinstance(spec, str):

@@ -61,12 +61,8 @@ def policy_identity(spec: Any, policy: Any) -> dict[str, Any]:
     archive and ``{"metadata_sha256": ...}`` of its ``model.json`` (a retrained model at the same
     path is another policy); an object: its class ``module.qualname``.
     """
-    if isinstance(spec, os.PathLike):
-        spec = os.fspath(spec)
-    if isinstance(spec, str):
-        model_path = getattr(policy, "path", None)
-        if model_path is None:
-            return {"baseline": spec}
+    model_path = getattr(policy, "path", None)
+    if model_path is not None and hasattr(policy, "metadata"):
         from agents.policy import metadata_path
 
         zip_path = Path(model_path)
@@ -74,6 +70,8 @@ def policy_identity(spec: Any, policy: Any) -> dict[str, Any]:
             "model_sha256": _file_sha256(zip_path),
             "metadata_sha256": _file_sha256(metadata_path(zip_path)),
         }
+    if isinstance(spec, (str, os.PathLike)):
+        return {"baseline": os.fspath(spec)}
     cls = type(policy)
     return {"object": f"{cls.__module__}.{cls.__qualname__}"}
 
