@@ -149,6 +149,12 @@ def train(
     for key in ("seed", "env", "policy", "device", "tensorboard_log"):
         if key in alg_kw:
             raise ConfigError(f"algo_kwargs must not set {key!r}: train sets it")
+    import inspect
+
+    accepted = sorted(p for p in inspect.signature(algo_class(algo).__init__).parameters if p not in ("self", "policy", "env", "seed", "device", "tensorboard_log", "policy_kwargs", "verbose", "_init_setup_model"))
+    unknown = sorted(k for k in alg_kw if k not in accepted)
+    if unknown:
+        raise ConfigError(f"algo_kwargs has unknown argument(s) {unknown} for {ALGOS[algo]}; allowed: {accepted}")
     eval_every = max(timesteps // 5, 1) if eval_every is None else check_int("eval_every", eval_every, minimum=0)
     eval_episodes = check_int("eval_episodes", eval_episodes, minimum=0)
     checkpoint_every = max(timesteps // 4, 1) if checkpoint_every is None else check_int("checkpoint_every", checkpoint_every, minimum=1)

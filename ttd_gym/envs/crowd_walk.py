@@ -291,7 +291,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ConfigError(f"continue_after_collision must be True or False, got {continue_after_collision!r}")
         self.continue_after_collision = bool(continue_after_collision)
         self.reward_weights = _reward_weights(reward_weights)
-        if render_mode is not None and render_mode not in _RENDER_MODES:
+        if render_mode is not None and (not isinstance(render_mode, str) or render_mode not in _RENDER_MODES):
             raise ConfigError(
                 f"render_mode must be one of {[None, *_RENDER_MODES]}, got {render_mode!r}"
             )
@@ -377,7 +377,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         self._require_reset()
         if self._done:
             raise SimulationError("CrowdWalkEnv.step() called after the episode ended; call reset()")
-        a = np.asarray(action, dtype=np.float64)
+        a = _action_array(action)
         if a.shape != (2,):
             raise ConfigError(f"action must have shape (2,), got shape {a.shape}")
         if not np.all(np.isfinite(a)):
@@ -599,6 +599,14 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
             collision_count=self._collision_count,
             controller=str(getattr(self.controller, "name", type(self.controller).__name__)),
         )
+
+
+def _action_array(action: Any) -> np.ndarray:
+    """``action`` as a float64 array; ConfigError for strings, mappings, complex or object values."""
+    raw = np.asarray(action) if not isinstance(action, (str, bytes, Mapping)) else None
+    if raw is None or raw.dtype.kind not in "biuf":
+        raise ConfigError(f"action must be 2 real numbers (array of shape (2,)), got {action!r}")
+    return raw.astype(np.float64)
 
 
 def _reward_weights(weights: Mapping[str, float] | None) -> dict[str, float]:
