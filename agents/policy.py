@@ -175,6 +175,14 @@ def _schedule(entry: Mapping[str, Any], fallback: float) -> Any:
     return FloatSchedule(ConstantSchedule(float(match.group(1)) if match else float(fallback)))
 
 
+def _train_freq(meta: Mapping[str, Any]) -> Any:
+    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+
+    value = dict(meta.get("algo_kwargs") or {}).get("train_freq", 1)
+    frequency, unit = (value, "step") if isinstance(value, int) else (value[0], value[1])
+    return TrainFreq(int(frequency), TrainFrequencyUnit(unit))
+
+
 def _safe_objects(zip_path: Path, meta: Mapping[str, Any], cls: Any) -> dict[str, Any]:
     """Replacements for every ``:serialized:`` entry of the archive, built without unpickling."""
     import gymnasium
@@ -218,6 +226,10 @@ def _safe_objects(zip_path: Path, meta: Mapping[str, Any], cls: Any) -> dict[str
         "_last_original_obs": lambda _: None,
         "ep_info_buffer": lambda _: None,
         "ep_success_buffer": lambda _: None,
+        "train_freq": lambda _: _train_freq(meta),
+        "target_entropy": lambda _: float(
+            dict(meta.get("algo_kwargs") or {}).get("target_entropy", -float(np.prod(meta["action_space"]["shape"])))
+        ),
     }
     objects: dict[str, Any] = {}
     for key, entry in data.items():
