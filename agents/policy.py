@@ -192,7 +192,7 @@ def _safe_objects(zip_path: Path, meta: Mapping[str, Any], cls: Any) -> dict[str
         with zipfile.ZipFile(zip_path) as archive:
             data = json.loads(archive.read("data").decode("utf-8"))
     except (OSError, KeyError, UnicodeDecodeError, ValueError, zipfile.BadZipFile) as error:
-        raise ModelLoadError(f"cannot read model {os.fspath(zip_path)!r} ({type(error).__name__}: {error})") from error
+        raise ModelLoadError(f"cannot load model {os.fspath(zip_path)!r} ({type(error).__name__}: {error})") from error
     if not isinstance(data, dict):
         raise ModelLoadError(f"model {os.fspath(zip_path)!r}: its 'data' entry is not a JSON object")
 
