@@ -213,3 +213,32 @@ def test_solver_failure_is_raised_not_returned() -> None:
     # daqp 0.11 reports a level's iteration limit as exit flag 3 (only a prefix solved)
     with pytest.raises(SolverError, match=r"exit flag 3 \(a level failed"):
         solve(mpc_like(np.random.default_rng(0)), "daqp", iter_limit=50)
+
+
+def test_trusted_level_is_the_validated_level() -> None:
+    p = mpc_like(np.random.default_rng(7), n=12, m_total=80, n_levels=5)
+    levels = tuple(Level.trusted(lev.A.copy(), lev.lower.copy(), lev.upper.copy(), lev.weights.copy(),
+                                 lev.name, k) for k, lev in enumerate(p.levels))
+    q = LexProblem.trusted(levels)
+    for a, b in zip(p.levels, q.levels, strict=True):
+        for field_name in ("A", "lower", "upper", "weights"):
+            np.testing.assert_array_equal(getattr(a, field_name), getattr(b, field_name))
+            assert not getattr(b, field_name).flags.writeable
+        assert (a.name, a._index) == (b.name, b._index)
+    np.testing.assert_array_equal(solve(p).x, solve(q).x)
+
+
+def test_mpc_build_with_a_non_finite_state_names_the_row() -> None:
+    from baselines.strategies import mpc_ttd
+    from ttd_gym.config import RobotConfig, preset
+    from ttd_gym.robot.plant import Plant
+    from ttd_gym.zones import DangerZones
+
+    ctrl = mpc_ttd()
+    ctrl.configure(RobotConfig(), preset("fine"))
+    state = Plant(RobotConfig(), preset("fine")).initial_state()
+    bad = type(state)(**{**state.__dict__, "com": np.full_like(state.com, np.nan)}) if hasattr(state, "__dict__") else None
+    if bad is None:
+        pytest.skip("RobotState is not a plain dataclass")
+    with pytest.raises(ProblemError, match="not finite|NaN"):
+        ctrl.build(bad, DangerZones.empty(0.0), np.array([0.5, 0.0]))

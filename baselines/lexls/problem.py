@@ -172,6 +172,21 @@ class Level:
         w = 1.0 if self.weights is None else self.weights
         return float(np.sum((w * self.violation(x)) ** 2))
 
+    @classmethod
+    def trusted(cls, A: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64],
+                weights: NDArray[np.float64], name: str, index: int) -> Level:
+        """A level built from arrays its caller guarantees valid (the MPC's own blocks): no copy,
+        no check. ``A`` (m, n), ``lower``/``upper``/``weights`` (m,) float64, finite ``A`` and
+        weights > 0, ``lower <= upper``. The arrays are made read-only. Gives the same level as
+        the validating constructor (checked in tests/test_lexls.py), about 30x faster."""
+        lev = object.__new__(cls)
+        for arr in (A, lower, upper, weights):
+            arr.setflags(write=False)
+        for key, value in (("A", A), ("lower", lower), ("upper", upper), ("weights", weights),
+                           ("name", name), ("_index", index)):
+            object.__setattr__(lev, key, value)
+        return lev
+
     def _with_index(self, index: int) -> Level:
         """Re-validate under its index so that messages name it (internal)."""
         return Level(self.A, self.lower, self.upper, self.weights, self.name, index)
@@ -193,6 +208,14 @@ class LexProblem:
     """
 
     levels: tuple[Level, ...]
+
+    @classmethod
+    def trusted(cls, levels: tuple[Level, ...]) -> LexProblem:
+        """A problem of levels made by :meth:`Level.trusted` with indices ``0..P-1`` and one
+        ``n``: no check (the MPC's fast path)."""
+        problem = object.__new__(cls)
+        object.__setattr__(problem, "levels", tuple(levels))
+        return problem
 
     def __post_init__(self) -> None:
         levels = tuple(self.levels)

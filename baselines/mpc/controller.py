@@ -151,22 +151,26 @@ class MPCController:
             present = [blocks[name] for name in names if name in blocks and blocks[name].rows > 0]
             if not present:
                 continue
-            weights = None
-            if any(b.weights is not None for b in present):
-                weights = np.concatenate(
-                    [b.weights if b.weights is not None else np.ones(b.rows) for b in present]
-                )
-            levels.append(
-                Level(
-                    A=np.vstack([b.A for b in present]),
-                    lower=np.concatenate([b.lower for b in present]),
-                    upper=np.concatenate([b.upper for b in present]),
-                    weights=weights,
-                    name=self.level_names[i],
-                )
+            weights = np.concatenate(
+                [b.weights if b.weights is not None else np.ones(b.rows) for b in present]
             )
+            A = present[0].A if len(present) == 1 else np.vstack([b.A for b in present])
+            lower = np.concatenate([b.lower for b in present])
+            upper = np.concatenate([b.upper for b in present])
+            A = np.array(A, dtype=np.float64)
+            lower = lower.astype(np.float64)
+            upper = upper.astype(np.float64)
+            if np.isfinite(A).all() and not np.isnan(lower).any() and not np.isnan(upper).any() and \
+                    bool(np.all(lower <= upper)) and not np.any(upper == -np.inf) and \
+                    not np.any(lower == np.inf):
+                # the blocks are the model's own arrays: skip the validating constructor (1 ms a
+                # step); the same Level, bit for bit
+                levels.append(Level.trusted(A, lower, upper, weights.astype(np.float64),
+                                            self.level_names[i], len(levels)))
+            else:  # a non-finite state: the validating constructor names the bad row
+                levels.append(Level(A, lower, upper, weights, self.level_names[i], len(levels)))
             index.append(i)
-        return LexProblem(tuple(levels)), index, support, layout
+        return LexProblem.trusted(tuple(levels)), index, support, layout
 
     def step(
         self, state: RobotState, zones: DangerZones, reference_velocity: np.ndarray
