@@ -208,6 +208,7 @@ def run_episode(
         ttds: list[float] = []
         fallbacks = 0
         failures = 0
+        retries = 0
         steps = 0
         state = None
         episode_start = np.ones((1,), dtype=bool)
@@ -229,6 +230,7 @@ def run_episode(
             ttds.append(min(ttd, horizon) if not math.isnan(ttd) else math.nan)
             fallbacks += bool(info["fallback"])
             failures += info["solver_status"] != "optimal"
+            retries += bool(info.get("solver_retried", False))
             if terminated or truncated:
                 break
     finally:
@@ -259,6 +261,7 @@ def run_episode(
         "min_ttd": float(np.nanmin(ttd_array)) if np.isfinite(ttd_array).any() else nan,
         "fallbacks": int(fallbacks),
         "solver_failures": int(failures),
+        "solver_retries": float(retries),
         "episode_length": int(steps),
         "duration": duration,
         "wall_time": time.perf_counter() - start,

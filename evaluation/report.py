@@ -143,7 +143,8 @@ def _preset_section(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
     rel = {name: os.path.relpath(path, out) for name, path in figures.items()}
     summary = (
         df.groupby("policy", sort=False)[
-            ["fallbacks", "solver_failures", "mean_speed", "min_distance", "mean_ttd", "episode_length"]
+            ["fallbacks", "solver_failures", "solver_retries", "mean_speed", "min_distance", "mean_ttd",
+             "episode_length"]
         ]
         .mean()
         .rename(columns=lambda c: f"mean {c}")
@@ -178,11 +179,26 @@ def _preset_section(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
         "TTD statistics cap each step's TTD at the MPC horizon N T; min_distance < 0 is the "
         "penetration reached by the end of the colliding step.",
         "",
+        _retries_line(df),
+        "",
     ]
     if len(policies) > 1:
         lines += _paired(df, policies)
     lines += _findings(df)
     return lines
+
+
+def _retries_line(df: pd.DataFrame) -> str:
+    """How often the MPC's solver safety net (its retry backend) ran, where it was recorded."""
+    recorded = df[df["solver_retries"].notna()] if "solver_retries" in df else df.iloc[:0]
+    missing = len(df) - len(recorded)
+    if recorded.empty:
+        return ("solver_retries: not recorded in these results (written before the column existed).")
+    steps = int(recorded["episode_length"].sum())
+    retries = int(recorded["solver_retries"].sum())
+    text = (f"The solver's safety net (retry backend) ran on {retries} of {steps} steps "
+            f"({100.0 * retries / steps if steps else 0.0:.2f} %)")
+    return text + (f"; not recorded for {missing} older episodes." if missing else ".")
 
 
 def write_report(out_dir: str | os.PathLike) -> Path:

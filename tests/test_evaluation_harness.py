@@ -23,7 +23,7 @@ import pandas as pd
 import pytest
 
 from evaluation.harness import EpisodeError, evaluate
-from evaluation.results import COLUMNS, ResultStore, format_row, load_results
+from evaluation.results import SCHEMA, COLUMNS, ResultStore, format_row, load_results
 from evaluation.scenarios import Scenario, grid, make_scenario, paper_grid, scenario_seed
 from ttd_gym.errors import ConfigError
 
@@ -84,6 +84,7 @@ def fake_runner(
         "min_ttd": float(rng.uniform(0, 1.6)) if collided else math.inf,
         "fallbacks": int(rng.integers(0, 5)),
         "solver_failures": 0,
+        "solver_retries": 0.0,
         "episode_length": 200,
         "duration": t if collided else 20.0,
         "wall_time": time.perf_counter() % 1.0,
@@ -159,7 +160,10 @@ def test_store_round_trips_rows_exactly_and_repairs_a_truncated_line(tmp_path):
     back = load_results(path)
     assert list(back.columns) == list(COLUMNS)
     assert back["collided"].dtype == bool and back["seed"].dtype == np.int64
-    expected = pd.DataFrame(rows).assign(settings="")
+    expected = pd.DataFrame(rows)
+    for column in SCHEMA:  # columns the rows leave out read back as their schema default
+        if column.name not in expected:
+            expected[column.name] = column.default
     pd.testing.assert_frame_equal(back, expected[list(COLUMNS)], check_dtype=False)
     assert np.isinf(back["min_ttd"]).any()  # inf survives
     with open(path, "a") as f:

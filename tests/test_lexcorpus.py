@@ -88,3 +88,25 @@ def test_env_reports_whether_the_solver_retried_on_every_step() -> None:
         if terminated or truncated:
             break
     env.close()
+
+
+def test_episode_rows_count_the_solver_retries() -> None:
+    import gymnasium as gym
+
+    import ttd_gym  # noqa: F401
+    from evaluation.episode import run_episode
+    from evaluation.scenarios import make_scenario
+
+    scenario = make_scenario(16, 0.15, 0.05, 3)
+    row = run_episode("mpc_ttd", scenario, env_kwargs={"max_time": 6.0})
+    env = gym.make("ttd_gym/CrowdWalk-v0", controller="mpc_ttd", crowd_size=16, position_error=0.15,
+                   velocity_error=0.05, max_time=6.0)
+    env.reset(seed=scenario.seed)
+    retried = 0
+    while True:
+        _o, _r, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+        retried += info["solver_retried"]
+        if terminated or truncated:
+            break
+    env.close()
+    assert row["solver_retries"] == retried
