@@ -368,3 +368,19 @@ def test_env_fuzz_random_configurations_and_actions(preset):
             done = terminated or truncated
             steps += 1
         env.close()
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"velocity_error": 1e6}, r"velocity_error = 1000000.0 m/s is above the largest supported"),
+    ({"velocity_error": 2.0001}, r"velocity_error"),
+    ({"position_error": 3.5}, r"position_error = 3.5 m is above"),
+    ({"observed_zones": 10**7}, r"observed_zones must be <= 256"),
+])
+def test_inputs_that_would_hang_a_step_are_refused(kwargs, match) -> None:
+    import gymnasium as gym
+
+    import ttd_gym  # noqa: F401
+    from ttd_gym.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=match):
+        gym.make("ttd_gym/CrowdWalk-v0", **kwargs)

@@ -170,6 +170,11 @@ class CrowdConfig:
         check_int("CrowdConfig.max_attempts", self.max_attempts, minimum=1)
 
 
+#: Largest accepted perception errors (see PerceptionConfig).
+MAX_POSITION_ERROR = 3.0  # [m]
+MAX_VELOCITY_ERROR = 2.0  # [m/s]
+
+
 @dataclass(frozen=True)
 class PerceptionConfig:
     """Field of view and perception errors (paper §III, eq. 8-10).
@@ -188,6 +193,17 @@ class PerceptionConfig:
         check_positive("PerceptionConfig.fov_radius", self.fov_radius)
         check_nonnegative("PerceptionConfig.position_error", self.position_error)
         check_nonnegative("PerceptionConfig.velocity_error", self.velocity_error)
+        # Bounds that keep every step's certified TTD search cheap (bench/worst_step.py): its cost
+        # grows with the perceived speeds, and beyond these the danger zones cover the field of
+        # view within a second anyway. 10-20x the paper's largest errors (0.30 m, 0.10 m/s).
+        for name, value, limit, unit in (("position_error", self.position_error, MAX_POSITION_ERROR, "m"),
+                                         ("velocity_error", self.velocity_error, MAX_VELOCITY_ERROR, "m/s")):
+            if value > limit:
+                from ttd_gym.errors import ConfigError
+
+                raise ConfigError(f"{name} = {value!r} {unit} is above the largest supported perception "
+                                  f"error, {limit} {unit} (the paper's largest is "
+                                  f"{0.3 if name == 'position_error' else 0.1} {unit})")
         check_choice("PerceptionConfig.error_model", self.error_model, ("fixed", "disc"))
 
 

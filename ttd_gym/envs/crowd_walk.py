@@ -38,6 +38,9 @@ from ttd_gym.validation import (
 )
 from ttd_gym.zones import DangerZones
 
+#: Largest accepted number of zone slots in the observation (16 + 7 K floats).
+MAX_OBSERVED_ZONES = 256
+
 __all__ = ["CrowdWalkEnv", "OBSERVATION_FIELDS", "ZONE_FIELDS", "REWARD_WEIGHTS", "WallTime"]
 
 #: Names of the fixed (robot, plan and controller) part of the observation, in order.
@@ -286,7 +289,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         self.reference_velocity = np.array(check_pair("reference_velocity", reference_velocity))
         self.reference_velocity.setflags(write=False)
         self.max_time = check_positive("max_time", max_time)
-        self.observed_zones = check_int("observed_zones", observed_zones, minimum=0)
+        self.observed_zones = check_int("observed_zones", observed_zones, minimum=0, maximum=MAX_OBSERVED_ZONES)
         if not isinstance(continue_after_collision, (bool, np.bool_)):
             raise ConfigError(f"continue_after_collision must be True or False, got {continue_after_collision!r}")
         self.continue_after_collision = bool(continue_after_collision)
