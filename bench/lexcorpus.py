@@ -8,6 +8,9 @@ strategy), the failures (``SolverError``), the certified and uncertified solutio
 certificate's own failures; then the median and p95 solve time.
 
     python bench/lexcorpus.py [--backend daqp] [--options '{"rescue": true}'] [--preset fine]
+
+``--backend mpc`` is the MPC's own path (daqp with ``--options``, the cascade with the controller's
+``RETRY_OPTIONS`` where daqp fails). ``--backend active-prototype`` runs ``bench/prototypes/active_lexls.py`` (not a backend).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 
 from baselines.lexls import LexError, LexProblem, solve
 from baselines.lexls.check import certify
+from baselines.mpc.controller import RETRY_OPTIONS
 
 
 def load(path: str) -> list[tuple[LexProblem, dict]]:
@@ -45,6 +49,12 @@ def main() -> None:
     parser.add_argument("--verbose", action="store_true", help="one line per uncertified problem")
     args = parser.parse_args()
     options = json.loads(args.options)
+    if args.backend == "active-prototype":  # bench/prototypes/active_lexls.py, not a backend
+        import os
+        import sys
+
+        sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "prototypes"))
+        import active_lexls as prototype  # noqa: F401
     table: dict = defaultdict(lambda: [0, 0, 0, 0, 0])
     times = []
     for i, (problem, meta) in enumerate(load(args.corpus)):
@@ -54,7 +64,15 @@ def main() -> None:
         row[0] += 1
         try:
             t = time.perf_counter()
-            sol = solve(problem, backend=args.backend, **options)
+            if args.backend == "active-prototype":
+                sol = prototype.solve_active(problem, **{**prototype.OPTIONS, **options})
+            elif args.backend == "mpc":  # what the MPC's step does: daqp, then its retry on failure
+                try:
+                    sol = solve(problem, backend="daqp", **options)
+                except LexError:
+                    sol = solve(problem, backend="cascade", **RETRY_OPTIONS)
+            else:
+                sol = solve(problem, backend=args.backend, **options)
             times.append(time.perf_counter() - t)
         except LexError as error:
             row[1] += 1
