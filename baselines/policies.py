@@ -21,6 +21,7 @@ __all__ = ["MPCPolicy", "make", "names"]
 _DESCRIPTIONS = {
     "mpc_ps": "MPC_PS: passive safety (Hierarchy 1 of the paper)",
     "mpc_ttd": "MPC_TTD: time-to-danger maximisation (Hierarchy 2 of the paper)",
+    "mpc_pfs": "MPC_PFS: passive friendly safety (MPC_PS, at rest where each person could have stopped)",
 }
 
 

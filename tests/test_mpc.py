@@ -112,6 +112,46 @@ def test_passive_safety_robot_at_rest_at_unavoidable_contact(preset_name, x0, sp
     assert any(s.fallback for s in run.steps)
 
 
+@pytest.mark.parametrize("x0, speed", [(3.9, -0.5), (6.0, -0.8)])
+def test_passive_friendly_safety_stops_farther_and_is_at_rest_at_contact(x0, speed):
+    """MPC_PFS (SPEC 8): at rest at the unavoidable contact like MPC_PS, but stopped farther from
+    the oncoming wall, so touched later. Not by the whole braking distance d_b(|v|) = |v| 0.5 s +
+    |v|^2 / 2 (0.375 m at 0.5 m/s, 0.72 m at 0.8 m/s): a wall that keeps coming makes PFS's first
+    level infeasible once the robot cannot stop d_b away in time, and the controller then follows
+    its last (stopping) plan (measured: 3.2 cm farther for the wall at 3.9 m, 23 cm at 6 m)."""
+    from baselines.strategies import mpc_pfs
+
+    runs = {name: closed_loop(factory(), "fine", crowd=_wall(x0=x0, speed=speed), seconds=20.0)
+            for name, factory in (("ps", mpc_ps), ("pfs", mpc_pfs))}
+    for run in runs.values():
+        assert run.contact is not None
+        assert run.contact.robot_speed < 0.05, run.contact
+    stop = {name: run.states[-1].com[0, 0] for name, run in runs.items()}
+    assert stop["pfs"] < stop["ps"] - 0.02, stop
+    assert runs["pfs"].contact.time > runs["ps"].contact.time
+
+
+def test_friendly_block_is_the_rest_rows_shifted_by_the_braking_distance():
+    from baselines.mpc.controller import MPCController
+    from baselines.mpc.hierarchy import passive_friendly_safety
+
+    ctrl = MPCController(passive_friendly_safety, reaction_time=0.4, braking=2.0)
+    ctrl.configure(ROBOT, preset("fine"))
+    state = Plant(ROBOT, preset("fine")).initial_state()
+    zones = DangerZones(0.0, np.array([[3.0, 0.2], [2.5, -1.0]]), np.array([[-0.5, 0.0], [0.0, 0.3]]),
+                        np.array([0.6, 0.7]), np.array([0.05, 0.0]), np.arange(2))
+    blocks, _s, _l = ctrl.model.blocks(state, zones, np.array([0.5, 0.0]), ctrl.predicted_com(state, np.array([0.5, 0.0])))
+    N, J = ctrl.model.horizon, ctrl.model.settle_steps
+    rest_A = np.vstack([blocks[f"collision@{N}"].A, blocks["settle"].A])
+    rest_l = np.concatenate([blocks[f"collision@{N}"].lower, blocks["settle"].lower])
+    s = np.array([0.5 + 0.05, 0.3])
+    grow = np.tile(s * 0.4 + s**2 / 4.0, J + 1)
+    np.testing.assert_array_equal(blocks["friendly"].A, rest_A)
+    np.testing.assert_allclose(blocks["friendly"].lower - rest_l, grow, rtol=1e-12, atol=1e-12)
+    names = ctrl.hierarchy.expand(N)
+    assert "friendly" in names[0] and f"collision@{N}" not in names[0] and "settle" not in names[0]
+
+
 def test_literal_passive_safety_is_not_at_rest_in_fine_preset():
     """Without the settling tail, (S) alone leaves the CoM converging at t_N: with 1.6 s plans the
     robot is touched as its last safe plan ends, still moving (why MPC_PS has the tail)."""
@@ -291,7 +331,7 @@ def test_paper_preset_problem_is_well_conditioned():
 
 
 def test_policies_by_name():
-    assert baselines.names() == ["mpc_ps", "mpc_ttd"]
+    assert baselines.names() == ["mpc_ps", "mpc_ttd", "mpc_pfs"]
     policy = baselines.make("mpc_ttd")
     action, state = policy.predict(np.zeros(10))
     assert action.shape == (2,) and not action.any() and state is None

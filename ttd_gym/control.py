@@ -64,6 +64,7 @@ class WalkingController(Protocol):
 _REGISTRY: dict[str, str] = {
     "mpc_ps": "baselines.strategies:mpc_ps",
     "mpc_ttd": "baselines.strategies:mpc_ttd",
+    "mpc_pfs": "baselines.strategies:mpc_pfs",
 }
 
 

@@ -19,7 +19,7 @@ from ttd_gym.robot.gait import Gait, Support
 from ttd_gym.robot.lipm import LIPMTrajectory
 from ttd_gym.robot.plan import Plan
 from ttd_gym.robot.plant import RobotState
-from ttd_gym.validation import check_positive
+from ttd_gym.validation import check_nonnegative, check_positive
 from ttd_gym.zones import DangerZones
 
 __all__ = ["MPCController", "RETRY_OPTIONS"]
@@ -63,6 +63,8 @@ class MPCController:
         cop_weight: float = 150.0,
         collision_margin: float = 0.01,
         rest_speed: float = 0.05,
+        reaction_time: float = 0.5,
+        braking: float = 1.0,
         tolerance: float = 1e-3,
     ) -> None:
         self._hierarchy_spec = hierarchy
@@ -80,6 +82,8 @@ class MPCController:
         self.tolerance = check_positive("tolerance", tolerance)
         self.collision_margin = check_positive("collision_margin", collision_margin)
         self.rest_speed = check_positive("rest_speed", rest_speed)
+        self.reaction_time = check_nonnegative("reaction_time", reaction_time)
+        self.braking = check_positive("braking", braking)
         self.name = hierarchy.name if isinstance(hierarchy, Hierarchy) else hierarchy(1).name
         self._model: MPCModel | None = None
         self._plan: Plan | None = None
@@ -96,6 +100,8 @@ class MPCController:
             cop_weight=self.cop_weight,
             collision_margin=self.collision_margin,
             rest_speed=self.rest_speed,
+            reaction_time=self.reaction_time,
+            braking=self.braking,
         )
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)

@@ -13,9 +13,10 @@ from dataclasses import dataclass
 
 from ttd_gym.errors import ConfigError
 
-__all__ = ["Hierarchy", "passive_safety", "passive_safety_literal", "time_to_danger", "HIERARCHIES"]
+__all__ = ["Hierarchy", "passive_safety", "passive_safety_literal", "passive_friendly_safety",
+           "time_to_danger", "HIERARCHIES"]
 
-_BASE_BLOCKS = ("walking", "stop", "rest", "settle", "objectives", "collision")
+_BASE_BLOCKS = ("walking", "stop", "rest", "settle", "friendly", "objectives", "collision")
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ class Hierarchy:
                 else:
                     raise ConfigError(
                         f"hierarchy {self.name!r} level {i}: unknown block {block!r} "
-                        f"(known: walking, stop, rest, settle, objectives, collision, collision@k)"
+                        f"(known: walking, stop, rest, settle, friendly, objectives, collision, collision@k)"
                     )
             for name in names:
                 if name in seen:
@@ -89,6 +90,19 @@ def passive_safety_literal(horizon: int) -> Hierarchy:
     return Hierarchy("mpc_ps_literal", (("walking", "collision", "stop"), ("objectives",)))
 
 
+def passive_friendly_safety(horizon: int) -> Hierarchy:
+    """MPC_PFS (SPEC 8): MPC_PS with the rest instants' collision rows grown for friendliness.
+
+    Level 1 = (W) + (C) at ``t_1 .. t_{N-1}`` + ``"friendly"`` (C at ``t_N`` and at the settling
+    tail with each zone grown by ``d_b(s) = s tau_h + s^2 / (2 b_h)``, ``s`` the zone's largest
+    speed) + (S); level 2 = objectives. The robot is at rest before any collision, and so far from
+    every zone that each person, had they reacted after ``tau_h`` and braked at ``b_h``, could have
+    stopped before reaching it. The grown rows at ``t_N`` imply MPC_PS's (C) there.
+    """
+    collisions = tuple(f"collision@{k}" for k in range(1, horizon))
+    return Hierarchy("mpc_pfs", (("walking",) + collisions + ("friendly", "stop"), ("objectives",)))
+
+
 def time_to_danger(horizon: int) -> Hierarchy:
     """Hierarchy 2 (MPC_TTD): (W) + (S); then (C) at t_{i+1}, ..., t_{i+N}; then objectives."""
     collisions = tuple((f"collision@{k}",) for k in range(1, horizon + 1))
@@ -99,4 +113,5 @@ HIERARCHIES: dict[str, Callable[[int], Hierarchy]] = {
     "mpc_ps": passive_safety,
     "mpc_ttd": time_to_danger,
     "mpc_ps_literal": passive_safety_literal,
+    "mpc_pfs": passive_friendly_safety,
 }
