@@ -1,6 +1,7 @@
-"""RL on top of the MPC: stable-baselines3 PPO / SAC choosing the MPC's reference adjustment.
+"""RL on top of the MPC: PPO, SAC, RecurrentPPO or a Lagrangian PPO choosing the MPC's reference adjustment.
 
-* :func:`train` (:mod:`agents.training`): train and save ``DIR/model.zip`` + ``DIR/model.json``;
+* :func:`train` (:mod:`agents.training`): train and save ``DIR/model.zip`` + ``DIR/model.json``,
+  on one crowd condition or across the grid (:mod:`agents.grid`); :func:`resume` a killed run;
 * :func:`load` (:mod:`agents.policy`): a saved model as a :class:`LearnedPolicy` with the
   ``predict(observation, state, episode_start, deterministic)`` protocol of the harness;
 * :mod:`agents.layout`: the observation layout (fields, shape, id) checked at load time;
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from agents.errors import AgentError, ModelLoadError, ModelMismatchError
+from agents.errors import AgentError, ModelLoadError, ModelMismatchError, ResumeError
 from agents.layout import ObservationLayout, observation_layout
 from agents.policy import LearnedPolicy, load, read_metadata
 from agents.seeds import validation_seeds
@@ -25,6 +26,8 @@ __all__ = [
     "LearnedPolicy",
     "ModelLoadError",
     "ModelMismatchError",
+    "ResumeError",
+    "resume",
     "ObservationLayout",
     "TrainedPolicy",
     "load",
@@ -40,6 +43,13 @@ def train(*args: Any, **kwargs: Any) -> Any:
     from agents.training import train as _train
 
     return _train(*args, **kwargs)
+
+
+def resume(*args: Any, **kwargs: Any) -> Any:
+    """Resume a killed or stopped run; see :func:`agents.training.resume`."""
+    from agents.training import resume as _resume
+
+    return _resume(*args, **kwargs)
 
 
 def __getattr__(name: str) -> Any:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ttd_gym.errors import TTDGymError
 
-__all__ = ["AgentError", "ModelLoadError", "ModelMismatchError"]
+__all__ = ["AgentError", "ModelLoadError", "ModelMismatchError", "ResumeError"]
 
 
 class AgentError(TTDGymError):
@@ -22,3 +22,9 @@ class ModelMismatchError(AgentError, ValueError):
     environment's, or when an observation of another shape reaches :meth:`LearnedPolicy.predict`.
     The message names both layouts.
     """
+
+
+class ResumeError(AgentError, ValueError):
+    """A run cannot be resumed: the directory is not a training run, has no checkpoint, is
+    complete, or the settings given differ from the run's (the message names the setting, the
+    recorded value and the given one)."""

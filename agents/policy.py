@@ -41,20 +41,37 @@ from agents.errors import ModelLoadError, ModelMismatchError
 from agents.layout import ObservationLayout, layout_of_env
 from ttd_gym.errors import ConfigError
 
-__all__ = ["FORMAT", "ALGOS", "LearnedPolicy", "load", "read_metadata", "metadata_path"]
+__all__ = ["FORMAT", "ALGOS", "ON_POLICY", "POLICIES", "LearnedPolicy", "load", "read_metadata", "metadata_path"]
 
 FORMAT = "ttd-gym-agent/1"
-#: Supported algorithms: name -> stable-baselines3 class name.
-ALGOS: dict[str, str] = {"ppo": "PPO", "sac": "SAC"}
+#: Supported algorithms: name -> the class (``module:Class``) implementing it.
+ALGOS: dict[str, str] = {
+    "ppo": "stable_baselines3:PPO",
+    "sac": "stable_baselines3:SAC",
+    "recurrent_ppo": "sb3_contrib:RecurrentPPO",
+    "ppo_lagrangian": "agents.lagrangian:LagrangianPPO",
+}
+#: The policy alias each algorithm trains with (an MLP; an LSTM for RecurrentPPO).
+POLICIES: dict[str, str] = {"ppo": "MlpPolicy", "sac": "MlpPolicy", "recurrent_ppo": "MlpLstmPolicy", "ppo_lagrangian": "MlpPolicy"}
+#: The algorithms that learn from rollouts (on-policy); the others keep a replay buffer.
+ON_POLICY = ("ppo", "recurrent_ppo", "ppo_lagrangian")
 
 
 def algo_class(algo: str) -> Any:
-    """The stable-baselines3 class of ``algo`` ("ppo" or "sac")."""
+    """The class of ``algo`` (one of :data:`ALGOS`), imported on demand.
+
+    ``recurrent_ppo`` needs ``sb3-contrib`` (in the ``rl`` extra); without it a
+    :class:`ConfigError` says how to install it.
+    """
     if algo not in ALGOS:
         raise ConfigError(f"algo must be one of {sorted(ALGOS)}, got {algo!r}")
-    import stable_baselines3
+    import importlib
 
-    return getattr(stable_baselines3, ALGOS[algo])
+    module, name = ALGOS[algo].split(":")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except ImportError as error:
+        raise ConfigError(f"algo {algo!r} needs the package {module!r} ({error}); install it with pip install -e '.[rl]'") from None
 
 
 def _zip_path(path: str | os.PathLike) -> Path:
@@ -188,6 +205,8 @@ def _safe_objects(zip_path: Path, meta: Mapping[str, Any], cls: Any) -> dict[str
     import gymnasium
     from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
 
+    algo = str(meta["algo"])
+
     try:
         with zipfile.ZipFile(zip_path) as archive:
             data = json.loads(archive.read("data").decode("utf-8"))
@@ -200,6 +219,15 @@ def _safe_objects(zip_path: Path, meta: Mapping[str, Any], cls: Any) -> dict[str
         import ttd_gym  # noqa: F401  (registers the environment)
 
         kwargs = {k: v for k, v in dict(meta.get("env_kwargs") or {}).items() if k != "render_mode"}
+        if meta.get("grid"):  # trained across a grid: the union of the conditions' spaces
+            from agents.grid import CONDITION_KEYS, GridCrowdWalkEnv
+
+            kwargs = {k: v for k, v in kwargs.items() if k not in CONDITION_KEYS}
+            grid_env = GridCrowdWalkEnv(grid=meta["grid"], controller=meta["controller"], preset=meta["preset"], **kwargs)
+            try:
+                return grid_env.observation_space
+            finally:
+                grid_env.close()
         env = gymnasium.make(str(meta.get("env_id", "ttd_gym/CrowdWalk-v0")), controller=meta["controller"], preset=meta["preset"], **kwargs)
         try:
             return env.observation_space
@@ -214,7 +242,7 @@ def _safe_objects(zip_path: Path, meta: Mapping[str, Any], cls: Any) -> dict[str
 
     rate = float(data.get("learning_rate", 3e-4)) if isinstance(data.get("learning_rate"), (int, float)) else 3e-4
     builders: dict[str, Callable[[Mapping[str, Any]], Any]] = {
-        "policy_class": lambda _: cls.policy_aliases["MlpPolicy"],
+        "policy_class": lambda _: cls.policy_aliases[POLICIES.get(algo, "MlpPolicy")],
         "observation_space": lambda _: observation_space(),
         "action_space": lambda _: action_space(),
         "rollout_buffer_class": lambda _: RolloutBuffer,

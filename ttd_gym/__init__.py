@@ -21,9 +21,11 @@ __version__ = "0.1.0"
 
 def _register_envs() -> None:
     """Register ``ttd_gym/CrowdWalk-v0`` (and its bare alias ``CrowdWalk-v0``, the id that
-    ``gymnasium.make("ttd_gym:CrowdWalk-v0")`` looks up after importing this package).
+    ``gymnasium.make("ttd_gym:CrowdWalk-v0")`` looks up after importing this package), and the
+    training env ``ttd_gym/CrowdWalkGrid-v0`` (:class:`agents.grid.GridCrowdWalkEnv`: a random
+    condition of the evaluation grid and a training crowd every episode).
 
-    The entry point is a lazy string, so registering imports neither the environment nor its
+    The entry points are lazy strings, so registering imports neither the environments nor their
     controllers. No ``max_episode_steps``: the environment truncates itself at ``max_time``.
     """
     from gymnasium.envs.registration import register, registry
@@ -31,6 +33,9 @@ def _register_envs() -> None:
     for env_id in ("ttd_gym/CrowdWalk-v0", "CrowdWalk-v0"):
         if env_id not in registry:
             register(id=env_id, entry_point="ttd_gym.envs.crowd_walk:CrowdWalkEnv")
+    for env_id in ("ttd_gym/CrowdWalkGrid-v0", "CrowdWalkGrid-v0"):
+        if env_id not in registry:
+            register(id=env_id, entry_point="agents.grid:GridCrowdWalkEnv")
 
 
 _register_envs()
