@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ttd_gym.errors import TTDGymError
+from ttd_gym.errors import ConfigError, TTDGymError
 
 __all__ = ["AgentError", "ModelLoadError", "ModelMismatchError", "ResumeError"]
 
@@ -24,7 +24,8 @@ class ModelMismatchError(AgentError, ValueError):
     """
 
 
-class ResumeError(AgentError, ValueError):
+class ResumeError(AgentError, ConfigError):
     """A run cannot be resumed: the directory is not a training run, has no checkpoint, is
     complete, or the settings given differ from the run's (the message names the setting, the
-    recorded value and the given one)."""
+    recorded value and the given one). A :class:`~ttd_gym.errors.ConfigError`, so ``ttd-gym train
+    --resume`` exits with status 2."""

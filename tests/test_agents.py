@@ -78,7 +78,8 @@ def test_ppo_run_writes_model_metadata_curves_and_checkpoints(ppo_run: agents.Tr
     for name in ("model.zip", "model.json", "monitor.csv", "evaluations.csv", "tb/progress.csv"):
         assert (out / name).is_file(), name
     assert list((out / "tb").glob("events.out.tfevents.*"))
-    assert sorted(p.name for p in (out / "checkpoints").glob("*.zip"))  # at least one checkpoint
+    assert sorted((out / "checkpoints").glob("step_*/model.zip"))  # at least one checkpoint
+    assert (out / "checkpoints" / "latest.json").is_file()
     meta = json.loads((out / "model.json").read_text())
     assert meta["algo"] == "ppo" and meta["controller"] == "mpc_ttd" and meta["preset"] == "fine"
     assert meta["env_kwargs"] == ENV_KWARGS and meta["seed"] == 0 and meta["timesteps"] == 256
@@ -97,7 +98,7 @@ def test_ppo_run_writes_model_metadata_curves_and_checkpoints(ppo_run: agents.Tr
 
 
 def test_checkpoint_loads_with_the_run_metadata(ppo_run: agents.TrainedPolicy, observations: np.ndarray) -> None:
-    checkpoint = sorted((ppo_run.out / "checkpoints").glob("*.zip"))[0]
+    checkpoint = sorted((ppo_run.out / "checkpoints").glob("step_*/model.zip"))[0]
     policy = agents.load(checkpoint)
     action, _ = policy.predict(observations)
     assert action.shape == (len(observations), 2)
