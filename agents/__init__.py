@@ -5,7 +5,9 @@
 * :func:`load` (:mod:`agents.policy`): a saved model as a :class:`LearnedPolicy` with the
   ``predict(observation, state, episode_start, deterministic)`` protocol of the harness;
 * :mod:`agents.layout`: the observation layout (fields, shape, id) checked at load time;
-* :mod:`agents.seeds`: validation-crowd seeds, disjoint from :func:`evaluation.scenarios.paper_grid`;
+* :mod:`agents.seeds`: validation- and training-crowd seeds, disjoint from :func:`evaluation.scenarios.paper_grid`;
+* :mod:`agents.lagrangian`: ``LagrangianPPO``, the constrained variant on ``info["cost"]``;
+* :mod:`agents.checkpoints`: resumable, atomically written checkpoints;
 * :mod:`agents.cli`: the ``ttd-gym train`` subcommand.
 
 Only this package imports torch and stable-baselines3, and only when training or loading
