@@ -22,6 +22,7 @@ from evaluation.findings import paper_findings
 from evaluation.metrics import by_condition, collision_rate, mcnemar, relative_reduction
 from evaluation.plots import plot_all
 from evaluation.results import load_results
+from evaluation.severity import CHEST, HRP2_MASS, permissible_speed, severity_table
 
 __all__ = ["write_report", "markdown_table"]
 
@@ -182,10 +183,27 @@ def _preset_section(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
         _retries_line(df),
         "",
     ]
+    lines += _severity(df)
     if len(policies) > 1:
         lines += _paired(df, policies)
     lines += _findings(df)
     return lines
+
+
+def _severity(df: pd.DataFrame) -> list[str]:
+    limit = permissible_speed(CHEST)
+    return [
+        "### Severity",
+        "",
+        markdown_table(severity_table(df)),
+        "",
+        f"Impact energy 0.5 mu v_n^2 from the closing (normal) speed at the first contact, mu the "
+        f"reduced mass of HRP-2 ({HRP2_MASS:g} kg) and the chest's effective mass "
+        f"({CHEST.effective_mass:g} kg); the share of collisions closing faster than ISO/TS 15066's "
+        f"permissible transient-contact speed for the chest, F_T / sqrt(mu k) = {limit:.2f} m/s "
+        "(F_T 280 N, k 25 N/mm), with its 95 % Wilson interval (docs/evaluation.md).",
+        "",
+    ]
 
 
 def _retries_line(df: pd.DataFrame) -> str:
