@@ -26,6 +26,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from baselines.lexls import LexError
 from ttd_gym.errors import ConfigError, TTDGymError
 
 __all__ = [
@@ -308,7 +309,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as error:
         print(f"ttd-gym: error: {error}", file=sys.stderr)
         return 2
-    except TTDGymError as error:
+    except (TTDGymError, LexError) as error:
         print(f"ttd-gym: error: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -155,7 +155,17 @@ def test_cascade_polish_is_reported_and_can_be_turned_off() -> None:
 
 # ---------------------------------------------------------------- errors
 def test_error_hierarchy() -> None:
-    assert issubclass(LexError, TTDGymError)
+    assert not issubclass(LexError, TTDGymError)  # the solver's own root
+    import ast
+    import pathlib
+
+    import baselines.lexls as lexls_package
+
+    for path in pathlib.Path(lexls_package.__file__).parent.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+        imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        assert not any(m.split(".")[0] in ("ttd_gym", "evaluation", "agents") for m in imported), path
     assert issubclass(ProblemError, ValueError) and issubclass(BackendNotFound, ValueError)
     assert issubclass(SolverError, RuntimeError)
 

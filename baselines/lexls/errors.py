@@ -1,18 +1,16 @@
 """Exceptions raised by the lexicographic least-squares solver.
 
-All derive from :class:`LexError`, itself a :class:`ttd_gym.errors.TTDGymError`, so that callers can
-catch every solver error at once. :class:`ProblemError` and :class:`BackendNotFound` are also
+All derive from :class:`LexError`, the solver's own root (``baselines.lexls`` depends on numpy and
+its QP libraries only, not on ``ttd_gym``), so that callers can catch every solver error at once. :class:`ProblemError` and :class:`BackendNotFound` are also
 ``ValueError``\\ s (bad input); :class:`SolverError` is also a ``RuntimeError`` (a backend failed).
 """
 
 from __future__ import annotations
 
-from ttd_gym.errors import TTDGymError
-
 __all__ = ["LexError", "ProblemError", "SolverError", "BackendNotFound"]
 
 
-class LexError(TTDGymError):
+class LexError(Exception):
     """Root of every exception raised on purpose by :mod:`baselines.lexls`."""
 
 
