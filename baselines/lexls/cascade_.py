@@ -250,7 +250,7 @@ def _polish_level(x: Array, lev: Level, Ah: Array, loh: Array, uph: Array, loh0:
     accepted only if it keeps every kept row inside its band and costs no more than ``x``.
     """
     A, lo, up = lev.A, lev.lower, lev.upper
-    w = lev.weights if lev.weights is not None else np.ones(lev.m)
+    w = lev.weights
     sk, sl = side[lev.m:], side[:lev.m]
     ek = sk != 0
     E = Ah[ek]
@@ -395,7 +395,7 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     polish = bool(options["polish"])
     rank_tol = float(options["rank_tol"])
     for k, lev in enumerate(problem.levels):
-        w = lev.weights if lev.weights is not None else np.ones(lev.m)
+        w = lev.weights
         ax = lev.A @ x
         v = ax - np.clip(ax, lev.lower, lev.upper)
         solves = 0
@@ -442,7 +442,7 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     for lev, a in zip(problem.levels, kept_ax):
         d = tol_k * (1.0 + np.abs(a))
         v = a - np.clip(a, lev.lower, lev.upper)
-        tol_bound.append(float(np.sum(lev.weights**2 * (2.0 * np.abs(v) + d) * d)))  # type: ignore[operator]
+        tol_bound.append(float(np.sum(lev.weights**2 * (2.0 * np.abs(v) + d) * d)))
     elapsed = time.perf_counter() - t0
     return make_solution(problem, x, status="optimal", iterations=iterations, solve_time=elapsed,
                          backend="cascade", extras={"qp_solver": solver, "skipped_levels": skipped,

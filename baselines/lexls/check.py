@@ -42,7 +42,7 @@ def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: 
     up = np.concatenate([lev.upper for lev in levs]) if levs else np.zeros(0)
     d = band * (1.0 + np.abs(ax))
     lev = problem.levels[k]
-    w = lev.weights if lev.weights is not None else np.ones(lev.m)
+    w = lev.weights
     rho = 1e-8 * (float(np.max(w * np.linalg.norm(lev.A, axis=1), initial=0.0)) or 1.0) ** 2
     c = x.copy()
     for _ in range(max_solves):

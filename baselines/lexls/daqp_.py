@@ -87,7 +87,7 @@ def build(problem: LexProblem) -> tuple[NDArray[np.float64], NDArray[np.float64]
     A[0, :n] = 0.0
     A[0, n] = 1.0  # z = 0, its own first (hard) level
     np.concatenate([lev.A for lev in levels], axis=0, out=A[1:, :n])
-    w = np.concatenate([lev.weights for lev in levels])  # type: ignore[misc]
+    w = np.concatenate([lev.weights for lev in levels])
     up = np.empty(1 + m)
     lo = np.empty(1 + m)
     up[0] = lo[0] = 0.0

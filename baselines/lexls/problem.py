@@ -71,7 +71,8 @@ class Level:
     A: NDArray[np.float64]
     lower: NDArray[np.float64]
     upper: NDArray[np.float64]
-    weights: NDArray[np.float64] | None = None
+    #: Row weights: an array after construction (``None`` given = all ones).
+    weights: NDArray[np.float64] = None  # type: ignore[assignment]
     name: str = ""
     _index: int | None = field(default=None, repr=False, compare=False)
 
@@ -169,7 +170,7 @@ class Level:
 
     def cost(self, x: NDArray[np.float64]) -> float:
         """The level's cost ``sum (weights * v)**2`` at ``x``."""
-        w = 1.0 if self.weights is None else self.weights
+        w = self.weights
         return float(np.sum((w * self.violation(x)) ** 2))
 
     @classmethod
@@ -256,7 +257,7 @@ class LexProblem:
         A = np.vstack([lev.A for lev in self.levels])
         lower = np.concatenate([lev.lower for lev in self.levels])
         upper = np.concatenate([lev.upper for lev in self.levels])
-        weights = np.concatenate([lev.weights for lev in self.levels])  # type: ignore[misc]
+        weights = np.concatenate([lev.weights for lev in self.levels])
         bp = np.cumsum([lev.m for lev in self.levels]).astype(np.int64)
         return A, lower, upper, weights, bp
 

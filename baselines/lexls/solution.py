@@ -71,6 +71,6 @@ def make_solution(problem: LexProblem, x: NDArray[np.float64], *, status: str, i
     x = np.array(x, dtype=np.float64, copy=True)
     x.setflags(write=False)
     viols = tuple(lev.violation(x) for lev in problem.levels)
-    norms = np.array([float(np.sum((lev.weights * v) ** 2))  # type: ignore[operator]
+    norms = np.array([float(np.sum((lev.weights * v) ** 2))
                       for lev, v in zip(problem.levels, viols)])
     return LexSolution(x, viols, norms, status, int(iterations), float(solve_time), backend, extras)
