@@ -2,8 +2,8 @@
 
 A learned policy is only meaningful on observations laid out exactly as during training. The
 layout is the ordered list of field names (the 16 fixed fields of
-:data:`ttd_gym.envs.crowd_walk.OBSERVATION_FIELDS`, then ``zone{k}.{field}`` for each of the
-``observed_zones`` slots and each of :data:`~ttd_gym.envs.crowd_walk.ZONE_FIELDS`). Its id is
+:data:`ttd_gym.envs.observation.OBSERVATION_TABLE`, then ``zone{k}.{field}`` for each of the
+``observed_zones`` slots and each of :data:`~ttd_gym.envs.observation.ZONE_TABLE`). Its id is
 ``"crowd_walk-v0/k{K}/{digest}"`` where ``digest`` is the first 12 hex digits of the SHA-256 of the
 newline-joined field names: it changes whenever a field is added, removed, renamed or reordered.
 """
@@ -57,11 +57,11 @@ class ObservationLayout:
 
 def observation_layout(observed_zones: int = _DEFAULT_OBSERVED_ZONES) -> ObservationLayout:
     """The layout the current ``CrowdWalk-v0`` code produces with ``observed_zones`` slots."""
-    from ttd_gym.envs.crowd_walk import OBSERVATION_FIELDS, ZONE_FIELDS
+    from ttd_gym.envs.observation import OBSERVATION_TABLE, ZONE_TABLE
 
     k = check_int("observed_zones", observed_zones, minimum=0)
-    zones = tuple(f"zone{i}.{name}" for i in range(k) for name in ZONE_FIELDS)
-    return ObservationLayout(tuple(OBSERVATION_FIELDS) + zones, k)
+    zones = tuple(f"zone{i}.{field.name}" for i in range(k) for field in ZONE_TABLE)
+    return ObservationLayout(tuple(field.name for field in OBSERVATION_TABLE) + zones, k)
 
 
 def layout_of_env(env_kwargs: Mapping[str, Any] | None = None) -> ObservationLayout:

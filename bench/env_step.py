@@ -13,7 +13,7 @@ machine load), and the table gives both and their ratio. ``--solver-options JSON
 to the MPC's solver in *this* checkout only (e.g. ``'{"rescue": true}'``).
 
     python bench/env_step.py [--steps 300] [--paper-steps 40] [--rounds 2] [--reference DIR]
-                             [--solver-options JSON] [--no-errors]
+                             [--solver-options JSON] [--no-errors] [--crowd-model orca]
 """
 
 from __future__ import annotations
@@ -31,13 +31,15 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bool, seed: int,
-           solver_options: dict) -> dict:
+           solver_options: dict, crowd_model: str = "blind") -> dict:
     """Run ``steps`` env steps in this process; per-step wall times and retry count."""
     import gymnasium as gym
 
     import ttd_gym  # noqa: F401  (registers the environment)
 
     kwargs = {"position_error": 0.15, "velocity_error": 0.05} if errors else {}
+    if crowd_model != "blind":  # older checkouts have no crowd_model argument
+        kwargs["crowd_model"] = crowd_model
     if solver_options:
         from baselines.strategies import mpc_ps, mpc_ttd
 
@@ -55,6 +57,7 @@ def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bo
         _, _, terminated, truncated, info = env.step(action)
         times.append(time.perf_counter() - t)
         last = env.unwrapped._last  # the controller's ControlStep (same attribute in older checkouts)
+        # (the solve time is env.unwrapped.last_timing["solve_time"] here, info["solve_time"] before)
         retries += bool(last is not None and last.extras.get("retried", False))
         if terminated or truncated:
             seed += 1
@@ -67,7 +70,8 @@ def run_in(root: str, args: argparse.Namespace, controller: str, preset: str, st
            solver_options: dict) -> dict:
     cmd = [sys.executable, os.path.join(HERE, "env_step.py"), "--worker", "--controller", controller,
            "--preset", preset, "--steps", str(steps), "--crowd-size", str(args.crowd_size),
-           "--seed", str(args.seed), "--solver-options", json.dumps(solver_options)]
+           "--seed", str(args.seed), "--solver-options", json.dumps(solver_options),
+           "--crowd-model", args.crowd_model]
     if args.no_errors:
         cmd.append("--no-errors")
     env = {**os.environ, "PYTHONPATH": root, "OPENBLAS_NUM_THREADS": "1"}
@@ -94,6 +98,7 @@ def main() -> None:
     parser.add_argument("--reference", default=None, help="a checkout to compare against, interleaved")
     parser.add_argument("--solver-options", default="{}", help="JSON options of this checkout's MPC solver")
     parser.add_argument("--controllers", default="mpc_ttd,mpc_ps")
+    parser.add_argument("--crowd-model", default="blind", help="blind (default), orca or social_force")
     parser.add_argument("--presets", default="fine,paper")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--controller", default="mpc_ttd", help=argparse.SUPPRESS)
@@ -102,7 +107,7 @@ def main() -> None:
     options = json.loads(args.solver_options)
     if args.worker:
         print(json.dumps(worker(args.controller, args.preset, args.steps, args.crowd_size,
-                                not args.no_errors, args.seed, options)))
+                                not args.no_errors, args.seed, options, args.crowd_model)))
         return
     here = os.path.dirname(HERE)
     configs = [(c, p) for c in args.controllers.split(",") for p in args.presets.split(",")]
@@ -118,7 +123,7 @@ def main() -> None:
                 acc["times"] += r["times"]
                 acc["retries"] += r["retries"]
     errors = "no perception errors" if args.no_errors else "perception errors 0.15 m / 0.05 m/s"
-    print(f"CrowdWalk-v0, zero action, {args.crowd_size} people, {errors}, {args.rounds} rounds"
+    print(f"CrowdWalk-v0, zero action, {args.crowd_size} people ({args.crowd_model}), {errors}, {args.rounds} rounds"
           + (f"; options {options}" if options else ""))
     head = f"{'controller':<8} {'preset':<6} {'checkout':<10} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>8} {'retries':>12}"
     if args.reference:

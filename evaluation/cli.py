@@ -83,6 +83,45 @@ def _floats(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
 
 
+def _param_value(text: str) -> object:
+    """A ``--crowd-param`` value: true/false, a number, else the string itself."""
+    lowered = text.strip().lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    try:
+        number = float(text)
+    except ValueError:
+        return text
+    return int(number) if number.is_integer() and "." not in text and "e" not in lowered else number
+
+
+def _crowd_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--crowd-model", default="blind",
+        help="how the true people move: blind (default, the paper's crowd), orca or social_force",
+    )
+    parser.add_argument(
+        "--crowd-param", action="append", default=[], metavar="NAME=VALUE",
+        help="a crowd-model parameter, e.g. awareness=0.5 (repeatable; see docs/world.md)",
+    )
+
+
+def _crowd_kwargs(args: argparse.Namespace) -> dict[str, object]:
+    """``crowd_model``/``crowd_params`` env arguments of ``--crowd-model``/``--crowd-param``, checked."""
+    from ttd_gym.crowd_models import crowd_model_config
+
+    params: dict[str, object] = {}
+    for item in args.crowd_param:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ConfigError(f"--crowd-param must look like NAME=VALUE, got {item!r}")
+        params[name.strip()] = _param_value(value)
+    crowd_model_config(args.crowd_model, params)  # unknown model or parameter: ConfigError now
+    if args.crowd_model == "blind" and not params:
+        return {}
+    return {"crowd_model": args.crowd_model, **({"crowd_params": params} if params else {})}
+
+
 def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument(
         "--policy",
@@ -103,6 +142,7 @@ def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument("--position-error", type=_floats, action="append", help="[m] (default 0 0.15 0.30)")
     parser.add_argument("--velocity-error", type=_floats, action="append", help="[m/s] (default 0 0.05 0.10)")
     parser.add_argument("--max-time", type=_floats, default=None, help="episode length [s] (default 20)")
+    _crowd_arguments(parser)
     parser.add_argument("--executor", default="local", help="local (default), ray or serial")
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default ./{DEFAULT_OUT})")
@@ -136,6 +176,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         velocity_errors=args.velocity_error or grid_module.PAPER_VELOCITY_ERRORS,
     )
     env_kwargs = {} if args.max_time is None else {"max_time": args.max_time}
+    env_kwargs.update(_crowd_kwargs(args))
     check_choice("--executor", args.executor, EXECUTORS)
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
@@ -216,6 +257,7 @@ def _build_render(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument("--velocity-error", type=_floats, default=0.0, help="[m/s] (default 0)")
     parser.add_argument("--preset", default="fine", help="fine (default) or paper")
     parser.add_argument("--max-time", type=_floats, default=None, help="episode length [s] (default 20)")
+    _crowd_arguments(parser)
     parser.add_argument("--fps", type=_floats, default=None, help="frames per second (default: real time)")
     parser.add_argument("--out", required=True, help="output file, .gif or .mp4")
     return _render
@@ -244,6 +286,7 @@ def _render(args: argparse.Namespace) -> int:
     scenario = Scenario(args.crowd_size, args.position_error, args.velocity_error, 0, args.seed)
     frames: list[np.ndarray] = []
     env_kwargs = {} if args.max_time is None else {"max_time": args.max_time}
+    env_kwargs.update(_crowd_kwargs(args))
     row = run_episode(args.policy, scenario, preset, env_kwargs, frame_sink=frames.append)
     fps = args.fps if args.fps is not None else 1.0 / ttd_gym.preset(preset).period
     if fps <= 0:

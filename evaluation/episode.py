@@ -165,7 +165,9 @@ def run_episode(
     reset and after every step. The TTD statistics cap every step's TTD (``inf`` included) at the MPC
     horizon ``N T`` of the preset, the longest TTD a plan can certify. ``duration`` ends at the
     first contact (``collision_time``) or at the last step; ``distance_walked`` is the CoM path
-    sampled every step (up to the end of the step in which the contact happened).
+    sampled every step (up to the end of the step in which the contact happened). The people's
+    burden columns are the world's :class:`~ttd_gym.world.PeopleBurden` at the end of the episode
+    (the end of the colliding step after a collision); all zero for the blind crowd.
     """
     import gymnasium
 
@@ -233,6 +235,8 @@ def run_episode(
                 break
     finally:
         env.close()
+        crowd_model = str(getattr(env.unwrapped, "crowd_model", "blind"))
+        burden = env.unwrapped.people_burden() if hasattr(env.unwrapped, "people_burden") else None
     collided = bool(info.get("collision", False))
     # The episode stops at the first contact; without one, at the end of the last step.
     duration = (float(info["collision_time"]) if collided else float(info["time"])) - t0
@@ -262,4 +266,9 @@ def run_episode(
         "episode_length": int(steps),
         "duration": duration,
         "wall_time": time.perf_counter() - start,
+        "crowd_model": crowd_model,
+        "people_mean_deviation": burden.mean_max_deviation if burden is not None else 0.0,
+        "people_max_deviation": burden.max_deviation if burden is not None else 0.0,
+        "people_mean_delay": burden.mean_delay if burden is not None else 0.0,
+        "people_affected": burden.affected if burden is not None else 0,
     }

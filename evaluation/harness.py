@@ -89,7 +89,7 @@ class Task:
         return f"policy {self.name!r} on {self.scenario.id}"
 
 
-_RUNNER_COLUMNS = tuple(c.name for c in SCHEMA if c.name != "settings")
+_RUNNER_COLUMNS = tuple(c.name for c in SCHEMA if c.required)  # the others have defaults
 
 
 def _run_task(

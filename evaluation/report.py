@@ -148,6 +148,19 @@ def _preset_section(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
         .mean()
         .rename(columns=lambda c: f"mean {c}")
     )
+    models = sorted(set(df["crowd_model"])) if "crowd_model" in df else ["blind"]
+    burden = (
+        df.groupby("policy", sort=False)[
+            ["people_mean_deviation", "people_max_deviation", "people_mean_delay", "people_affected"]
+        ]
+        .mean()
+        .rename(columns={
+            "people_mean_deviation": "mean deviation [m]",
+            "people_max_deviation": "max deviation [m]",
+            "people_mean_delay": "mean delay [s]",
+            "people_affected": "people affected",
+        })
+    )
     lines = [
         f"## Preset `{preset}`",
         "",
@@ -177,6 +190,18 @@ def _preset_section(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
         "",
         "TTD statistics cap each step's TTD at the MPC horizon N T; min_distance < 0 is the "
         "penetration reached by the end of the colliding step.",
+        "",
+        "### The people's burden",
+        "",
+        f"Crowd model(s): {', '.join(f'`{m}`' for m in models)}.",
+        "",
+        markdown_table(burden),
+        "",
+        "Per episode, against each person's free (blind) motion: deviation = distance from the free "
+        "position (each person's largest, averaged over the crowd; and the largest of anyone), delay = "
+        "lost progress along the preferred direction / preferred speed at the end (averaged over the "
+        "crowd), people affected = people who left their free motion; the table averages episodes. "
+        "All zero for the blind crowd.",
         "",
     ]
     if len(policies) > 1:

@@ -136,6 +136,18 @@ SCHEMA: tuple[Column, ...] = (
     Column("episode_length", "int", "number of env steps [-]", **_NONNEG),
     Column("duration", "float", "simulated time at the end of the episode [s]", **_NONNEG),
     Column("wall_time", "float", "wall-clock time of the episode [s] (not deterministic)", **_NONNEG),
+    Column("crowd_model", "str", "how the true people moved: 'blind' (the paper), 'orca', 'social_force' (str)",
+           pattern=_NAME, default="blind"),
+    Column("people_mean_deviation", "float",
+           "mean over people of each one's largest distance from their free (blind) motion [m]; 0 for blind",
+           default=0.0, **_NONNEG),
+    Column("people_max_deviation", "float", "largest distance of anyone from their free motion [m]; 0 for blind",
+           default=0.0, **_NONNEG),
+    Column("people_mean_delay", "float",
+           "mean over people of their delay at the end, lost progress along the preferred direction / "
+           "preferred speed [s] (negative: ahead); 0 for blind", default=0.0),
+    Column("people_affected", "int", "people whose motion left their free motion [-]; 0 for blind",
+           default=0, **_NONNEG),
 )
 
 _BY_NAME: dict[str, Column] = {c.name: c for c in SCHEMA}

@@ -8,7 +8,9 @@ into the 16-hex-digit ``settings`` column; the harness refuses to add rows to a 
 rows of the same (policy, preset) carry another digest, naming both settings.
 
 Environment arguments equal to the environment's defaults are dropped before digesting, so
-``max_time=20`` (the default) and no ``max_time`` are the same settings.
+``max_time=20`` (the default) and no ``max_time`` are the same settings. The crowd model
+(``crowd_model``, ``crowd_params``) enters only when it is not the default blind crowd, with its
+full validated parameters (so blind rows keep their digests).
 """
 
 from __future__ import annotations
@@ -95,6 +97,28 @@ def _same(a: Any, b: Any) -> bool:
     return type(a) is type(b) and a == b
 
 
+def _canonical_crowd(kept: dict[str, Any]) -> dict[str, Any]:
+    """The crowd model's part of the settings: a non-blind model with *all* its parameters.
+
+    ``crowd_model="blind"`` (the default) and no parameters are dropped like any default, so the
+    blind crowd's rows keep the digest they had before crowd models existed; any other model is
+    described by its name and its full validated parameters (``{"awareness": 1.0}`` and no
+    parameters are then the same settings, and a parameter's default is pinned in the digest).
+    """
+    if "crowd_model" not in kept and "crowd_params" not in kept:
+        return kept
+    from ttd_gym.crowd_models import crowd_model_config
+
+    name = kept.get("crowd_model", "blind")
+    params = crowd_model_config(name, kept.get("crowd_params")).as_dict()
+    kept = {k: v for k, v in kept.items() if k not in ("crowd_model", "crowd_params")}
+    if name != "blind" or params:
+        kept["crowd_model"] = name
+        if params:
+            kept["crowd_params"] = params
+    return dict(sorted(kept.items()))
+
+
 def episode_settings(
     identity: Mapping[str, Any],
     controller: str,
@@ -107,6 +131,7 @@ def episode_settings(
         k: v for k, v in sorted(env_kwargs.items())
         if not (k in defaults and _same(standard_json(v), standard_json(defaults[k])))
     }
+    kept = _canonical_crowd(kept)
     settings: dict[str, Any] = {
         "policy": dict(identity),
         "controller": controller,

@@ -20,7 +20,7 @@ import ttd_gym  # noqa: F401  (registers the environment)
 from ttd_gym.config import CrowdConfig, PerceptionConfig, RobotConfig, preset
 from ttd_gym.control import make_controller
 from ttd_gym.crowd import Crowd, generate_crowd
-from ttd_gym.envs.crowd_walk import OBSERVATION_FIELDS, REWARD_WEIGHTS, ZONE_FIELDS, CrowdWalkEnv, WallTime
+from ttd_gym.envs.crowd_walk import OBSERVATION_FIELDS, REWARD_WEIGHTS, ZONE_FIELDS, CrowdWalkEnv
 from ttd_gym.errors import ConfigError, SimulationError
 from ttd_gym.perception import perceive
 from ttd_gym.robot.plant import Plant
@@ -123,7 +123,7 @@ def _assert_same_rollouts(a: list, b: list) -> None:
     for ra, rb in zip(a, b, strict=True):
         assert len(ra) == len(rb)
         for xa, xb in zip(ra, rb, strict=True):
-            np.testing.assert_equal(xa, xb)  # dicts recursively; NaN == NaN; WallTime == WallTime
+            np.testing.assert_equal(xa, xb)  # dicts recursively; NaN == NaN
 
 
 @pytest.mark.parametrize("preset_name", ["fine", "paper"])
@@ -136,17 +136,20 @@ def test_same_seed_same_episode(controller: str, preset_name: str) -> None:
     b = rollout(make(**kwargs), 3, actions)
     _assert_same_rollouts(a, b)
     assert a[-1][3] is True  # ran to truncation: the whole episode was compared
-    assert isinstance(a[-1][-1]["solve_time"], WallTime)
+    assert "solve_time" not in a[-1][-1]  # wall-clock values are not simulated content
     # a different seed draws a different crowd and perception errors
     c = rollout(make(**kwargs), 4, actions)
     assert not np.array_equal(a[0][0], c[0][0]) or not np.array_equal(a[-1][0], c[-1][0])
 
 
-def test_wall_time_semantics() -> None:
-    assert WallTime(0.001) == WallTime(0.5)
-    assert WallTime(0.25) == 0.25 and WallTime(0.25) != 0.5
-    assert float(WallTime(0.25)) + 0.25 == 0.5
-    assert pickle.loads(pickle.dumps(WallTime(0.125))) == 0.125
+def test_solve_time_is_kept_out_of_info() -> None:
+    env = make(max_time=0.3)
+    _, info = env.reset(seed=0)
+    assert env.unwrapped.last_timing == {"solve_time": 0.0}
+    _, _, _, _, info = env.step(np.zeros(2))
+    assert "solve_time" not in info
+    timing = env.unwrapped.last_timing["solve_time"]
+    assert isinstance(timing, float) and timing > 0.0
 
 
 def test_env_pickles_mid_episode_and_continues_identically() -> None:

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ttd_gym.crowd import Crowd
+from ttd_gym.crowd_models.base import PeopleMotion
 from ttd_gym.errors import ConfigError
 from ttd_gym.robot.lipm import LIPMTrajectory
 from ttd_gym.validation import check_finite, check_nonnegative, check_positive
@@ -45,6 +46,8 @@ __all__ = [
     "time_to_danger",
     "first_danger",
     "first_contact",
+    "first_contact_motion",
+    "clearance_motion",
     "first_entry",
     "clearance",
     "DEFAULT_TOL",
@@ -335,37 +338,69 @@ def first_contact(
     """
     if not isinstance(crowd, Crowd):
         raise ConfigError(f"first_contact: crowd must be a Crowd, got {type(crowd).__name__}")
-    z = len(crowd)
-    hit = first_entry(
-        trajectory,
-        crowd.positions,
-        crowd.velocities,
-        np.full(z, crowd.radius),
-        np.zeros(z),
-        0.0,
-        robot_radius,
-        t_start,
-        t_end,
-        tol,
+    trajectory = _check_trajectory("first_entry", trajectory)
+    a, b = _window("first_entry", trajectory, t_start, t_end)
+    return _first_contact_pieces(
+        trajectory, [(a, b, 0.0, crowd.positions, crowd.velocities)], crowd.radius, robot_radius, tol
     )
-    if hit is None:
-        return None
-    time, person = hit
-    state = trajectory.state(np.array(time))
-    c, c_dot = state[0], state[1]
-    z_pos = crowd.positions[person] + crowd.velocities[person] * time
-    rel_v = c_dot - crowd.velocities[person]
-    d = c - z_pos
-    distance = float(np.linalg.norm(d))
-    closing = -float(d @ rel_v) / distance if distance > 0.0 else float(np.linalg.norm(rel_v))
-    return Contact(
-        time=float(time),
-        person=int(person),
-        relative_velocity=float(np.linalg.norm(rel_v)),
-        robot_speed=float(np.linalg.norm(c_dot)),
-        normal_speed=max(closing, 0.0),
-        distance=distance,
-    )
+
+
+def first_contact_motion(
+    trajectory: LIPMTrajectory,
+    motion: PeopleMotion,
+    robot_radius: float,
+    tol: float = DEFAULT_TOL,
+) -> Contact | None:
+    """The first contact with people moving along ``motion`` (piecewise linear), or None.
+
+    Each linear piece of the people's motion is searched in turn over its own time span with the
+    certified search (so the answer is exact on piecewise-linear motion, with the guarantees of the
+    module docstring); the window is the motion's span, which must lie inside the trajectory.
+    """
+    if not isinstance(motion, PeopleMotion):
+        raise ConfigError(f"first_contact_motion: motion must be a PeopleMotion, got {type(motion).__name__}")
+    trajectory = _check_trajectory("first_contact_motion", trajectory)
+    _window("first_contact_motion", trajectory, motion.start, motion.end)
+    pieces = [
+        (float(motion.times[k]), float(motion.times[k + 1]), float(motion.t_ref[k]), motion.origins[k], motion.velocities[k])
+        for k in range(motion.pieces)
+    ]
+    return _first_contact_pieces(trajectory, pieces, motion.radius, robot_radius, tol)
+
+
+def _first_contact_pieces(
+    trajectory: LIPMTrajectory,
+    pieces: list[tuple[float, float, float, np.ndarray, np.ndarray]],
+    person_radius: float,
+    robot_radius: float,
+    tol: float,
+) -> Contact | None:
+    """First contact over consecutive pieces ``(start, end, t_ref, origins, velocities)``."""
+    for start, end, t_ref, origins, velocities in pieces:
+        z = origins.shape[0]
+        hit = first_entry(
+            trajectory, origins, velocities, np.full(z, person_radius), np.zeros(z), t_ref, robot_radius,
+            max(start, trajectory.start), min(end, trajectory.end), tol,
+        )
+        if hit is None:
+            continue
+        time, person = hit
+        state = trajectory.state(np.array(time))
+        c, c_dot = state[0], state[1]
+        z_pos = origins[person] + velocities[person] * (time - t_ref)
+        rel_v = c_dot - velocities[person]
+        d = c - z_pos
+        distance = float(np.linalg.norm(d))
+        closing = -float(d @ rel_v) / distance if distance > 0.0 else float(np.linalg.norm(rel_v))
+        return Contact(
+            time=float(time),
+            person=int(person),
+            relative_velocity=float(np.linalg.norm(rel_v)),
+            robot_speed=float(np.linalg.norm(c_dot)),
+            normal_speed=max(closing, 0.0),
+            distance=distance,
+        )
+    return None
 
 
 def clearance(
@@ -397,3 +432,28 @@ def clearance(
     people = crowd.positions_at(t)
     distance = np.linalg.norm(people - c[:, None, :], axis=2)
     return float(np.min(distance) - robot_radius - crowd.radius)
+
+
+def clearance_motion(trajectory: LIPMTrajectory, motion: PeopleMotion, robot_radius: float, dt: float = 0.01) -> float:
+    """:func:`clearance` against people moving along ``motion``, over the motion's span.
+
+    The same uniform samples (step ``<= dt``, both ends), plus every boundary of the people's
+    pieces; the people's positions are exact (piecewise linear) at every sample. With a single
+    piece (the blind crowd) the samples and the arithmetic are those of :func:`clearance`.
+    """
+    trajectory = _check_trajectory("clearance_motion", trajectory)
+    if not isinstance(motion, PeopleMotion):
+        raise ConfigError(f"clearance_motion: motion must be a PeopleMotion, got {type(motion).__name__}")
+    robot_radius = check_nonnegative("clearance robot_radius", robot_radius)
+    dt = check_positive("clearance dt", dt)
+    a, b = _window("clearance_motion", trajectory, motion.start, motion.end)
+    if len(motion) == 0:
+        return math.inf
+    count = max(1, math.ceil((b - a) / dt - 1e-9))
+    t = np.linspace(a, b, count + 1)
+    if motion.pieces > 1:
+        t = np.union1d(t, motion.times[1:-1])
+    c = trajectory.position(t)
+    people = motion.positions_at(t)
+    distance = np.linalg.norm(people - c[:, None, :], axis=2)
+    return float(np.min(distance) - robot_radius - motion.radius)

@@ -30,7 +30,7 @@ from ttd_gym.errors import ConfigError
 from ttd_gym.validation import check_array, check_finite, check_nonnegative
 from ttd_gym.zones import DangerZones
 
-__all__ = ["perceive", "draw_errors", "zone_contains", "crowd_zone_contains", "CONTAINMENT_TOL"]
+__all__ = ["perceive", "perceive_people", "draw_errors", "zone_contains", "crowd_zone_contains", "CONTAINMENT_TOL"]
 
 CONTAINMENT_TOL = 1e-9  # [m] rounding slack of the containment helpers
 
@@ -73,19 +73,40 @@ def perceive(
         raise ConfigError(f"perceive: crowd must be a Crowd, got {type(crowd).__name__}")
     if not isinstance(config, PerceptionConfig):
         raise ConfigError(f"perceive: config must be a PerceptionConfig, got {type(config).__name__}")
+    return perceive_people(crowd.positions + crowd.velocities * check_finite("perceive time", time),
+                           crowd.velocities, crowd.radius, time, com_position, config, rng)
+
+
+def perceive_people(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    person_radius: float,
+    time: float,
+    com_position: np.ndarray | tuple[float, float],
+    config: PerceptionConfig,
+    rng: np.random.Generator,
+) -> DangerZones:
+    """:func:`perceive` for people whose true centres (Z, 2) and velocities (Z, 2) at ``time`` are given.
+
+    This is what the world calls with a crowd model's current state (reactive people included):
+    the robot still models each perceived person as moving at constant velocity.
+    """
+    if not isinstance(config, PerceptionConfig):
+        raise ConfigError(f"perceive: config must be a PerceptionConfig, got {type(config).__name__}")
     time = check_finite("perceive time", time)
     com = check_array("perceive com_position", com_position, (2,))
     rng = check_generator("perceive rng", rng)
-    z_err, v_err = draw_errors(len(crowd), config, rng)
-    true_positions = crowd.positions + crowd.velocities * time
+    true_positions = check_array("perceive positions", positions, (None, 2))
+    velocities = check_array("perceive velocities", velocities, (true_positions.shape[0], 2))
+    z_err, v_err = draw_errors(true_positions.shape[0], config, rng)
     distance_sq = np.sum((true_positions - com) ** 2, axis=1)
     seen = np.nonzero(distance_sq <= config.fov_radius**2)[0]
     count = seen.size
     return DangerZones(
         time=time,
         centres=true_positions[seen] - z_err[seen],
-        velocities=crowd.velocities[seen] - v_err[seen],
-        radii=np.full(count, crowd.radius + config.position_error),
+        velocities=velocities[seen] - v_err[seen],
+        radii=np.full(count, person_radius + config.position_error),
         growth=np.full(count, config.velocity_error),
         ids=seen.astype(np.int64),
     )

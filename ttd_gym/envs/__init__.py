@@ -5,6 +5,8 @@
 
 from __future__ import annotations
 
-from ttd_gym.envs.crowd_walk import OBSERVATION_FIELDS, CrowdWalkEnv, WallTime
+from ttd_gym.envs.crowd_walk import OBSERVATION_FIELDS, CrowdWalkEnv
+from ttd_gym.envs.env_config import EnvConfig
+from ttd_gym.envs.observation import OBSERVATION_TABLE, ZONE_FIELDS, ZONE_TABLE
 
-__all__ = ["CrowdWalkEnv", "OBSERVATION_FIELDS", "WallTime"]
+__all__ = ["CrowdWalkEnv", "EnvConfig", "OBSERVATION_FIELDS", "OBSERVATION_TABLE", "ZONE_FIELDS", "ZONE_TABLE"]

@@ -8,7 +8,6 @@ plain MPC baseline of the paper.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -18,96 +17,30 @@ import numpy as np
 from gymnasium import spaces
 
 from ttd_gym.config import CrowdConfig, Discretisation, PerceptionConfig, RobotConfig
-from ttd_gym.config import preset as resolve_preset
 from ttd_gym.control import ControlStep, WalkingController, controller_names, make_controller
-from ttd_gym.crowd import Crowd, generate_crowd
+from ttd_gym.crowd import Crowd
+from ttd_gym.envs.env_config import REWARD_WEIGHTS, EnvConfig
+from ttd_gym.envs.observation import (
+    OBSERVATION_FIELDS,
+    VIOLATION_CAP,
+    ZONE_FIELDS,
+    Snapshot,
+    ZoneSlots,
+    build_observation,
+    observation_bounds,
+)
 from ttd_gym.errors import ConfigError, SimulationError
-from ttd_gym.geometry import clearance, first_contact
-from ttd_gym.perception import perceive
 from ttd_gym.robot.gait import DOUBLE_SUPPORT, LEFT
 from ttd_gym.robot.plan import Plan
-from ttd_gym.robot.plant import Plant, RobotState
-from ttd_gym.validation import (
-    check_choice,
-    check_finite,
-    check_int,
-    check_nonnegative,
-    check_pair,
-    check_positive,
-    unknown_key_error,
-)
+from ttd_gym.robot.plant import RobotState
+from ttd_gym.validation import check_choice, unknown_key_error
+from ttd_gym.world import PeopleBurden, World, WorldStep
 from ttd_gym.zones import DangerZones
 
-__all__ = ["CrowdWalkEnv", "OBSERVATION_FIELDS", "ZONE_FIELDS", "REWARD_WEIGHTS", "WallTime"]
+__all__ = ["CrowdWalkEnv", "OBSERVATION_FIELDS", "ZONE_FIELDS", "REWARD_WEIGHTS", "EnvConfig"]
 
-#: Names of the fixed (robot, plan and controller) part of the observation, in order.
-OBSERVATION_FIELDS: tuple[str, ...] = (
-    "com_velocity_x",  # [m/s]
-    "com_velocity_y",
-    "com_rel_support_x",  # [m] CoM minus the support centre
-    "com_rel_support_y",
-    "capture_point_rel_support_x",  # [m] capture point minus the support centre
-    "capture_point_rel_support_y",
-    "reference_velocity_x",  # [m/s] reference applied over the last interval
-    "reference_velocity_y",
-    "support",  # +1 left foot, -1 right foot, 0 standing double support
-    "time_fraction",  # time / max_time
-    "ttd_scaled",  # min(TTD, N T) / (N T) of the plan followed over the last interval
-    "ttd_infinite",  # 1 if that TTD is +inf
-    "fallback",  # 1 if the controller fell back on its previous plan
-    "violation_first_level",  # min(log1p(v_1), cap)
-    "violation_collision_levels",  # min(log1p(sum of the levels between first and last), cap)
-    "violation_last_level",  # min(log1p(v_P), cap)
-)
-#: Fields of each of the K danger-zone slots that follow, in order.
-ZONE_FIELDS: tuple[str, ...] = (
-    "rel_x",  # [m] estimated centre minus CoM
-    "rel_y",
-    "velocity_x",  # [m/s] estimated velocity
-    "velocity_y",
-    "radius",  # [m] current radius of the zone
-    "growth",  # [m/s] growth rate of the radius
-    "present",  # 1 for a perceived zone, 0 for an empty slot
-)
-#: Default reward weights (see the class docstring).
-REWARD_WEIGHTS: dict[str, float] = {"progress": 1.0, "collision": 10.0, "ttd": 0.1, "action": 0.05}
-
-_VELOCITY_BOUND = 3.0  # [m/s] robot and people velocities in the observation are clipped to this
-_COM_BOUND = 2.0  # [m] CoM relative to the support centre
-_CAPTURE_BOUND = 3.0  # [m] capture point relative to the support centre
-_VIOLATION_CAP = 20.0  # log1p-scaled violations are clipped to [0, cap]; NaN (not solved) -> cap
-_MIN_BOUND_WIDTH = 0.01  # half-width / upper bound used where a range would collapse to a point
-_MIN_PROGRESS_SPEED = 0.1  # [m/s] floor of the progress normaliser
 _RENDER_MODES = ("rgb_array", "human")
 _SUPPORT_NAMES = {LEFT: "left", DOUBLE_SUPPORT: "double"}
-
-
-class WallTime(float):
-    """A wall-clock duration [s]: a float that compares equal to any other :class:`WallTime`.
-
-    Solve times are measurements of the machine, not outputs of the simulation. Making them equal
-    to each other keeps two seeded episodes (and Gymnasium's step-determinism check) exactly equal
-    on everything that *is* simulated, while arithmetic, ``float(t)``, NumPy arrays and comparisons
-    with plain floats behave as for any float.
-    """
-
-    __slots__ = ()
-
-    def __eq__(self, other: object) -> bool:
-        if isinstance(other, WallTime):
-            return True
-        return float.__eq__(self, other)  # type: ignore[no-any-return]
-
-    def __ne__(self, other: object) -> bool:
-        return not self.__eq__(other)
-
-    __hash__ = None  # type: ignore[assignment]  # equal to every WallTime: not hashable
-
-    def __reduce__(self) -> tuple[type, tuple[float]]:
-        return (WallTime, (float(self),))
-
-    def __repr__(self) -> str:
-        return f"WallTime({float(self)!r})"
 
 
 class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -212,19 +145,28 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
     * ``crowd_config``: a :class:`~ttd_gym.config.CrowdConfig` (default: the paper's scenario).
     * ``fov_radius`` [m]: field of view radius (default 4).
     * ``render_mode``: None, ``"rgb_array"`` or ``"human"``.
+    * ``crowd_model``: how the true people move: ``"blind"`` (default, the paper's crowd),
+      ``"orca"`` or ``"social_force"`` (people who react to the robot; see
+      :mod:`ttd_gym.crowd_models` and ``docs/world.md``). The robot's perception is unchanged: it
+      still models every person as moving at constant velocity.
+    * ``crowd_params``: dict of the crowd model's parameters (e.g. ``{"awareness": 0.5}``);
+      unknown names raise with the known ones.
 
     Every invalid argument raises :class:`~ttd_gym.errors.ConfigError` naming it.
 
     ## Info
 
     ``time, com, com_velocity, cop, support_foot, reference_velocity, ttd, collision, fallback,
-    solver_status, solver_retried, solve_time (a WallTime), violations, clearance, rewards, cost, collision_count``;
+    solver_status, solver_retried, violations, clearance, rewards, cost, collision_count``;
     on a step with a collision also ``collision_time, relative_velocity, robot_speed,
-    normal_speed, person``.
+    normal_speed, person``. Wall-clock measurements are not simulated content and are not in
+    ``info`` (so two seeded runs compare equal): the controller's solve time of the last step is
+    ``env.unwrapped.last_timing["solve_time"]`` [s].
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version; ``crowd_model``/``crowd_params`` added (the default, ``"blind"``, keeps
+      every episode bit for bit); ``info["solve_time"]`` moved to ``last_timing``.
     """
 
     metadata: dict[str, Any] = {"render_modes": list(_RENDER_MODES), "render_fps": 10}
@@ -247,9 +189,10 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         crowd_config: CrowdConfig | None = None,
         fov_radius: float = 4.0,
         render_mode: str | None = None,
+        crowd_model: str = "blind",
+        crowd_params: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
-        # --- validation (every error names the argument) ---
         if isinstance(controller, str):
             check_choice("controller", controller, controller_names())
             self.controller: WalkingController = make_controller(controller)
@@ -260,70 +203,60 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"controller must be one of {controller_names()} or a WalkingController object, "
                 f"got {controller!r}"
             )
-        if not isinstance(preset, (str, Discretisation)):
-            raise ConfigError(f"preset must be one of ['fine', 'paper'] or a Discretisation, got {preset!r}")
-        self.discretisation: Discretisation = resolve_preset(preset)
-        if robot is None:
-            robot = RobotConfig()
-        elif not isinstance(robot, RobotConfig):
-            raise ConfigError(f"robot must be a RobotConfig or None, got {robot!r}")
-        self.robot: RobotConfig = robot
-        if crowd_config is None:
-            crowd_config = CrowdConfig()
-        elif not isinstance(crowd_config, CrowdConfig):
-            raise ConfigError(f"crowd_config must be a CrowdConfig or None, got {crowd_config!r}")
-        if crowd_size is not None:
-            size = check_int("crowd_size", crowd_size, minimum=0)
-            crowd_config = dataclasses.replace(crowd_config, size=size)
-        self.crowd_config: CrowdConfig = crowd_config
-        self.perception = PerceptionConfig(
-            fov_radius=check_positive("fov_radius", fov_radius),
-            position_error=check_nonnegative("position_error", position_error),
-            velocity_error=check_nonnegative("velocity_error", velocity_error),
-            error_model=check_choice("error_model", error_model, ("fixed", "disc")),
+        self.config: EnvConfig = EnvConfig.from_arguments(
+            preset=preset, crowd_size=crowd_size, position_error=position_error, velocity_error=velocity_error,
+            error_model=error_model, max_adjustment=max_adjustment, reference_velocity=reference_velocity,
+            max_time=max_time, observed_zones=observed_zones, continue_after_collision=continue_after_collision,
+            reward_weights=reward_weights, robot=robot, crowd_config=crowd_config, fov_radius=fov_radius,
+            crowd_model=crowd_model, crowd_params=crowd_params,
         )
-        self.max_adjustment = check_nonnegative("max_adjustment", max_adjustment)
-        self.reference_velocity = np.array(check_pair("reference_velocity", reference_velocity))
-        self.reference_velocity.setflags(write=False)
-        self.max_time = check_positive("max_time", max_time)
-        self.observed_zones = check_int("observed_zones", observed_zones, minimum=0)
-        if not isinstance(continue_after_collision, (bool, np.bool_)):
-            raise ConfigError(f"continue_after_collision must be True or False, got {continue_after_collision!r}")
-        self.continue_after_collision = bool(continue_after_collision)
-        self.reward_weights = _reward_weights(reward_weights)
         if render_mode is not None and (not isinstance(render_mode, str) or render_mode not in _RENDER_MODES):
             raise ConfigError(
                 f"render_mode must be one of {[None, *_RENDER_MODES]}, got {render_mode!r}"
             )
         self.render_mode = render_mode
-
-        # --- derived quantities ---
-        self.plant = Plant(self.robot, self.discretisation)
-        self.period = self.discretisation.period
-        self.horizon_time = self.discretisation.horizon_time
-        self.max_steps = max(1, math.ceil(self.max_time / self.period - 1e-9))
-        self._progress_scale = max(float(np.linalg.norm(self.reference_velocity)), _MIN_PROGRESS_SPEED) * self.period
+        self.world = World(self.config.world)
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.period}
-
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        low, high = self._observation_bounds()
+        low, high = observation_bounds(self.config)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._low = self.observation_space.low.astype(np.float64)
         self._high = self.observation_space.high.astype(np.float64)
+        self._reference = np.array(self.config.reference_velocity)
+        self._reference.setflags(write=False)
 
         # --- episode state (set by reset) ---
         self._configured = False
-        self._state: RobotState | None = None
-        self._crowd: Crowd | None = None
-        self._zones: DangerZones | None = None
+        self._started = False
         self._last: ControlStep | None = None
-        self._v_ref = self.reference_velocity.copy()
+        self._v_ref = self._reference.copy()
         self._steps = 0
         self._done = False
         self._collision_count = 0
         self._renderer: Any = None
         self._cop_trail: list[np.ndarray] = []
         self._footsteps: list[np.ndarray] = []
+        #: Wall-clock timings of the last step (not simulated content, so not in ``info``).
+        self.last_timing: dict[str, float] = {"solve_time": 0.0}
+
+    # ---------------------------------------------------------------------------------------------
+    # The configuration, as attributes (read-only views of ``self.config``)
+    # ---------------------------------------------------------------------------------------------
+    discretisation = property(lambda self: self.config.discretisation, doc="The sampling (Discretisation).")
+    robot = property(lambda self: self.config.robot, doc="The robot (RobotConfig).")
+    crowd_config = property(lambda self: self.config.crowd, doc="The crowd scenario generator (CrowdConfig).")
+    perception = property(lambda self: self.config.perception, doc="Field of view and errors (PerceptionConfig).")
+    max_adjustment = property(lambda self: self.config.max_adjustment, doc="Scale of the action [m/s].")
+    reference_velocity = property(lambda self: self._reference, doc="Nominal reference velocity [m/s] (read-only).")
+    max_time = property(lambda self: self.config.max_time, doc="Episode length [s].")
+    observed_zones = property(lambda self: self.config.observed_zones, doc="Zone slots K.")
+    continue_after_collision = property(lambda self: self.config.continue_after_collision)
+    reward_weights = property(lambda self: self.config.weights, doc="Reward weights (a copy).")
+    period = property(lambda self: self.config.period, doc="Sampling period T [s].")
+    horizon_time = property(lambda self: self.config.horizon_time, doc="MPC horizon N T [s].")
+    max_steps = property(lambda self: self.config.max_steps, doc="Steps before truncation.")
+    plant = property(lambda self: self.world.plant, doc="The robot plant (the world's).")
+    crowd_model = property(lambda self: self.config.crowd_model.name, doc="Name of the crowd model.")
 
     # ---------------------------------------------------------------------------------------------
     # Gymnasium API
@@ -344,28 +277,25 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
                 crowd = options["crowd"]
                 if not isinstance(crowd, Crowd):
                     raise ConfigError(f"options['crowd'] must be a ttd_gym.crowd.Crowd, got {crowd!r}")
-        if crowd is None:
-            crowd = generate_crowd(
-                self.crowd_config, self.np_random, fov_radius=self.perception.fov_radius, robot_position=(0.0, 0.0)
-            )
         if not self._configured:
             self.controller.configure(self.robot, self.discretisation)
             self._configured = True
         self.controller.reset()
-        self._crowd = crowd
-        self._state = self.plant.initial_state((0.0, 0.0))
-        self._zones = perceive(crowd, self._state.time, self._state.position, self.perception, self.np_random)
+        self.world.reset(self.np_random, crowd)
+        self._started = True
         self._last = None
-        self._v_ref = self.reference_velocity.copy()
+        self._v_ref = self._reference.copy()
         self._steps = 0
         self._done = False
         self._collision_count = 0
+        self.last_timing = {"solve_time": 0.0}
+        state = self.world.state
         if self.render_mode is not None:
-            self._cop_trail = [self.plant.cop(self._state)]
-            self._footsteps = [foot.copy() for foot in self._state.feet]
+            self._cop_trail = [self.plant.cop(state)]
+            self._footsteps = [foot.copy() for foot in state.feet]
         info = self._info(
             contact=None,
-            clearance_value=_point_clearance(self._state.position, crowd, 0.0, self.robot.radius),
+            clearance_value=self.world.point_clearance(),
             rewards={name: 0.0 for name in REWARD_WEIGHTS},
         )
         if self.render_mode == "human":
@@ -383,18 +313,14 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         if not np.all(np.isfinite(a)):
             raise ConfigError(f"action must be finite, got {a.tolist()!r}")
         clipped = np.clip(a, -1.0, 1.0)
-        v_ref = self.reference_velocity + self.max_adjustment * clipped
+        v_ref = self._reference + self.max_adjustment * clipped
 
-        state = self._state
-        cs = self.controller.step(state, self._zones, v_ref)
-        if math.isnan(cs.ttd):
-            raise SimulationError(f"controller {self.controller.name!r} returned a NaN Time to Danger")
-        new_state, interval = self.plant.step(state, cs.cop_velocity, cs.landing, cs.advance)
-        contact = first_contact(interval, self._crowd, self.robot.radius)
-        clear = clearance(interval, self._crowd, self.robot.radius, interval.start, interval.end)
-        zones = perceive(self._crowd, new_state.time, new_state.position, self.perception, self.np_random)
-
-        self._state, self._zones, self._last, self._v_ref = new_state, zones, cs, v_ref
+        state = self.world.state
+        result: WorldStep = self.world.step(self.controller, v_ref)
+        cs, contact = result.control, result.contact
+        new_state = self.world.state
+        self._last, self._v_ref = cs, v_ref
+        self.last_timing = {"solve_time": float(cs.solve_time)}
         self._steps += 1
         if contact is not None:
             self._collision_count += 1
@@ -407,7 +333,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         terminated = contact is not None and not self.continue_after_collision
         truncated = (not terminated) and self._steps >= self.max_steps
         self._done = terminated or truncated
-        info = self._info(contact=contact, clearance_value=clear, rewards=rewards)
+        info = self._info(contact=contact, clearance_value=result.clearance, rewards=rewards)
         if self.render_mode == "human":
             self.render()
         return self._observation(), float(sum(rewards.values())), terminated, truncated, info
@@ -420,7 +346,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
                 "or 'human' to the constructor"
             )
             return None
-        if self._state is None:
+        if not self._started:
             raise SimulationError("CrowdWalkEnv.render() called before reset()")
         from ttd_gym.rendering import CrowdRenderer, Scene
 
@@ -449,17 +375,30 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
     @property
     def robot_state(self) -> RobotState | None:
         """The robot's state now (None before the first reset)."""
-        return self._state
+        return self.world.state
 
     @property
     def crowd(self) -> Crowd | None:
-        """The true crowd of the episode (None before the first reset)."""
-        return self._crowd
+        """The episode's crowd at t = 0 (None before the first reset); with a reactive crowd
+        model the people's true state now is :meth:`people_positions` / :meth:`people_velocities`."""
+        return self.world.crowd
+
+    def people_positions(self) -> np.ndarray:
+        """The true people's centres (Z, 2) [m] now."""
+        return self.world.people_positions()
+
+    def people_velocities(self) -> np.ndarray:
+        """The true people's velocities (Z, 2) [m/s] now."""
+        return self.world.people_velocities()
+
+    def people_burden(self) -> PeopleBurden:
+        """The burden the robot put on the people so far (zero for the blind crowd)."""
+        return self.world.burden()
 
     @property
     def zones(self) -> DangerZones | None:
         """The danger zones perceived now."""
-        return self._zones
+        return self.world.zones
 
     @property
     def last_control(self) -> ControlStep | None:
@@ -470,24 +409,10 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
     # Internals
     # ---------------------------------------------------------------------------------------------
     def _require_reset(self) -> tuple[RobotState, Crowd, DangerZones]:
-        if self._state is None or self._crowd is None or self._zones is None:
+        state, crowd, zones = self.world.state, self.world.crowd, self.world.zones
+        if not self._started or state is None or crowd is None or zones is None:
             raise SimulationError("CrowdWalkEnv used before reset(); call reset() first")
-        return self._state, self._crowd, self._zones
-
-    def _observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        adj = max(self.max_adjustment, _MIN_BOUND_WIDTH)  # equal bounds would make a degenerate Box
-        ref = self.reference_velocity
-        v, cm, cp, cap = _VELOCITY_BOUND, _COM_BOUND, _CAPTURE_BOUND, _VIOLATION_CAP
-        low = [-v, -v, -cm, -cm, -cp, -cp, ref[0] - adj, ref[1] - adj, -1, 0, 0, 0, 0, 0, 0, 0]
-        high = [v, v, cm, cm, cp, cp, ref[0] + adj, ref[1] + adj, 1, 1, 1, 1, 1, cap, cap, cap]
-        reach = self.perception.fov_radius + self.perception.position_error
-        r_max = self.crowd_config.person_radius + self.perception.position_error
-        zone_low = [-reach, -reach, -v, -v, 0.0, 0.0, 0.0]
-        growth = max(self.perception.velocity_error, _MIN_BOUND_WIDTH)
-        zone_high = [reach, reach, v, v, r_max, growth, 1.0]
-        low += zone_low * self.observed_zones
-        high += zone_high * self.observed_zones
-        return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
+        return state, crowd, zones
 
     def _observation(self) -> np.ndarray:
         state, _, zones = self._require_reset()
@@ -502,36 +427,40 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
             ttd_scaled = min(max(cs.ttd, 0.0), self.horizon_time) / self.horizon_time
             fallback = 1.0 if cs.fallback else 0.0
             viol = _violation_summary(cs.violations)
-        head = np.concatenate(
-            [
-                state.velocity,
-                state.position - centre,
-                self.plant.capture_point(state) - centre,
-                self._v_ref,
-                [support, min(state.time / self.max_time, 1.0), ttd_scaled, ttd_inf, fallback],
-                viol,
-            ]
+        snapshot = Snapshot(
+            velocity=state.velocity,
+            com_rel_support=state.position - centre,
+            capture_rel_support=self.plant.capture_point(state) - centre,
+            reference_velocity=self._v_ref,
+            support=support,
+            time_fraction=min(state.time / self.max_time, 1.0),
+            ttd_scaled=ttd_scaled,
+            ttd_infinite=ttd_inf,
+            fallback=fallback,
+            violations=viol,
         )
-        slots = np.zeros((self.observed_zones, len(ZONE_FIELDS)))
-        if len(zones) and self.observed_zones:
+        k = self.observed_zones
+        if len(zones) and k:
             rel = zones.centres - state.position
-            order = np.lexsort((zones.ids, np.hypot(rel[:, 0], rel[:, 1])))[: self.observed_zones]
-            n = order.size
-            slots[:n, 0:2] = rel[order]
-            slots[:n, 2:4] = zones.velocities[order]
-            slots[:n, 4] = zones.radii[order] + zones.growth[order] * (state.time - zones.time)
-            slots[:n, 5] = zones.growth[order]
-            slots[:n, 6] = 1.0
-        obs = np.concatenate([head, slots.reshape(-1)])
+            order = np.lexsort((zones.ids, np.hypot(rel[:, 0], rel[:, 1])))[:k]
+            slots = ZoneSlots(
+                rel=rel[order],
+                velocities=zones.velocities[order],
+                radii=zones.radii[order] + zones.growth[order] * (state.time - zones.time),
+                growth=zones.growth[order],
+            )
+        else:
+            slots = ZoneSlots(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+        obs = build_observation(snapshot, slots, k)
         return np.clip(obs, self._low, self._high).astype(np.float32)
 
     def _rewards(
         self, before: RobotState, after: RobotState, cs: ControlStep, action: np.ndarray, collided: bool
     ) -> dict[str, float]:
-        w = self.reward_weights
+        w = self.config.weights
         ttd_scaled = min(max(cs.ttd, 0.0), self.horizon_time) / self.horizon_time
         return {
-            "progress": w["progress"] * float(after.position[0] - before.position[0]) / self._progress_scale,
+            "progress": w["progress"] * float(after.position[0] - before.position[0]) / self.config.progress_scale,
             "collision": -w["collision"] if collided else 0.0,
             "ttd": w["ttd"] * ttd_scaled,
             "action": -w["action"] * float(np.mean(action**2)),
@@ -553,7 +482,6 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
             "fallback": bool(cs.fallback) if cs is not None else False,
             "solver_status": str(cs.status) if cs is not None else "not_run",
             "solver_retried": bool(cs.extras.get("retried", False)) if cs is not None else False,
-            "solve_time": WallTime(cs.solve_time if cs is not None else 0.0),
             "violations": (
                 np.array(cs.violations, dtype=np.float64)
                 if cs is not None
@@ -588,8 +516,8 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
             cop_trail=np.array(self._cop_trail).reshape(-1, 2),
             footsteps=np.array(self._footsteps).reshape(-1, 2),
             sole_size=self.robot.sole_size,
-            people=crowd.positions_at(state.time).reshape(-1, 2),
-            people_velocities=crowd.velocities.copy(),
+            people=self.world.people_positions().reshape(-1, 2),
+            people_velocities=self.world.people_velocities().copy(),
             person_radius=crowd.radius,
             zone_centres=centres.reshape(-1, 2),
             zone_radii=radii.reshape(-1),
@@ -610,20 +538,6 @@ def _action_array(action: Any) -> np.ndarray:
     return raw.astype(np.float64)
 
 
-def _reward_weights(weights: Mapping[str, float] | None) -> dict[str, float]:
-    """The default weights updated by ``weights``; unknown keys raise with a suggestion."""
-    merged = dict(REWARD_WEIGHTS)
-    if weights is None:
-        return merged
-    if not isinstance(weights, Mapping):
-        raise ConfigError(f"reward_weights must be a dict or None, got {weights!r}")
-    for key, value in weights.items():
-        if key not in REWARD_WEIGHTS:
-            raise unknown_key_error("reward_weights key", str(key), REWARD_WEIGHTS)
-        merged[key] = check_finite(f"reward_weights[{key!r}]", value)
-    return merged
-
-
 def _violation_summary(violations: np.ndarray) -> tuple[float, float, float]:
     """(first level, sum of the middle levels, last level), log1p-scaled, capped; NaN -> cap."""
     v = np.asarray(violations, dtype=np.float64).reshape(-1)
@@ -632,8 +546,8 @@ def _violation_summary(violations: np.ndarray) -> tuple[float, float, float]:
 
     def scale(x: float) -> float:
         if math.isnan(x):
-            return _VIOLATION_CAP
-        return min(math.log1p(max(x, 0.0)), _VIOLATION_CAP)
+            return VIOLATION_CAP
+        return min(math.log1p(max(x, 0.0)), VIOLATION_CAP)
 
     middle = float(np.sum(v[1:-1])) if v.size > 2 else 0.0
     return (scale(float(v[0])), scale(middle), scale(float(v[-1])) if v.size > 1 else 0.0)
@@ -645,14 +559,6 @@ def _plan_path(plan: Plan, now: float, samples: int = 60) -> np.ndarray:
         return plan.com[-1:, 0, :].copy()
     trajectory = plan.trajectory()
     return trajectory.position(np.linspace(max(trajectory.start, now), trajectory.end, samples))
-
-
-def _point_clearance(position: np.ndarray, crowd: Crowd, time: float, robot_radius: float) -> float:
-    """Surface distance [m] from the robot disc at ``position`` to the nearest true person at ``time``."""
-    if len(crowd) == 0:
-        return math.inf
-    gaps = np.linalg.norm(crowd.positions_at(time) - position, axis=1)
-    return float(np.min(gaps) - robot_radius - crowd.radius)
 
 
 def _plain(value: Any) -> float | np.ndarray:
