@@ -1,0 +1,111 @@
+"""The blind crowd after the World refactor: committed ``results/fine`` rows re-run, settings digests
+unchanged, old result files load with the new columns' defaults, the CLI's crowd-model arguments."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from evaluation.cli import main
+from evaluation.episode import run_episode
+from evaluation.results import load_results
+from evaluation.scenarios import Scenario
+from evaluation.settings import digest, episode_settings
+
+ROOT = Path(__file__).resolve().parent.parent
+FINE = ROOT / "results" / "fine" / "episodes.csv"
+
+# Three of the shortest committed episodes (47-48 steps), both strategies, with perception errors.
+ROWS = [
+    ("mpc_ps", "z32-p0.300-v0.000-k0019-s361dc5a1d5b9e226"),
+    ("mpc_ps", "z08-p0.300-v0.100-k0077-s3df6004bb4acbfb8"),
+    ("mpc_ttd", "z24-p0.000-v0.000-k0003-s12cb9eab525879a9"),
+]
+# Floats agree to these tolerances, everything else exactly. Why not bit for bit: results/fine was
+# computed on another machine; on this one the code of the commit that wrote it (and of 1fde245,
+# checked bit-identical to it there) reproduces these rows only to ~1e-11 (float rounding of the
+# libraries), while the World refactor reproduces the pre-refactor code of the *same* machine bit
+# for bit (tests/test_env.py's hand-written loop, and docs/world.md). A behavioural change moves
+# these values by far more (a contact time by the 1e-6 s search tolerance at least).
+RTOL, ATOL = 1e-8, 1e-9
+
+
+@pytest.mark.skipif(not FINE.exists(), reason="results/fine is not in this checkout")
+@pytest.mark.parametrize("policy, scenario", ROWS)
+def test_committed_results_fine_rows_are_reproduced(policy, scenario):
+    table = load_results(FINE)
+    row = table[(table["policy"] == policy) & (table["scenario"] == scenario)].iloc[0].to_dict()
+    s = Scenario(int(row["crowd_size"]), float(row["position_error"]), float(row["velocity_error"]),
+                 int(row["crowd_index"]), int(row["seed"]))
+    assert s.id == scenario
+    new = run_episode(policy, s, "fine")
+    assert row["crowd_model"] == new["crowd_model"] == "blind"
+    for column, value in new.items():
+        if column == "wall_time":
+            continue
+        old = row[column]
+        if isinstance(value, float) and not isinstance(value, bool):
+            if math.isnan(old):
+                assert math.isnan(value), column
+            else:
+                assert math.isclose(value, old, rel_tol=RTOL, abs_tol=ATOL), (column, old, value)
+        else:
+            assert value == old, (column, old, value)
+    for column in ("people_mean_deviation", "people_max_deviation", "people_mean_delay", "people_affected"):
+        assert new[column] == 0  # the blind crowd carries no burden, exactly
+
+
+def test_blind_settings_digest_is_unchanged_and_reactive_models_enter_it():
+    identity = {"baseline": "mpc_ps"}
+    # recorded by `ttd-gym evaluate --max-time 6` on main before crowd models existed (1622b42)
+    before = "752cafd31e167a37"
+    for kwargs in ({}, {"crowd_model": "blind"}, {"crowd_model": "blind", "crowd_params": {}}):
+        assert digest(episode_settings(identity, "mpc_ps", {"max_time": 6.0, **kwargs}, 0)) == before
+    orca = episode_settings(identity, "mpc_ps", {"crowd_model": "orca"}, 0)
+    assert orca["env_kwargs"]["crowd_model"] == "orca"
+    assert orca["env_kwargs"]["crowd_params"]["responsibility"] == 1.0  # all parameters, defaults pinned
+    same = episode_settings(identity, "mpc_ps", {"crowd_model": "orca", "crowd_params": {"awareness": 1.0}}, 0)
+    assert digest(same) == digest(orca)
+    half = episode_settings(identity, "mpc_ps", {"crowd_model": "orca", "crowd_params": {"awareness": 0.5}}, 0)
+    sf = episode_settings(identity, "mpc_ps", {"crowd_model": "social_force"}, 0)
+    assert len({digest(orca), digest(half), digest(sf), digest(episode_settings(identity, "mpc_ps", {}, 0))}) == 4
+
+
+@pytest.mark.skipif(not FINE.exists(), reason="results/fine is not in this checkout")
+def test_old_result_files_load_with_the_new_columns_defaults():
+    table = load_results(FINE)
+    assert (table["crowd_model"] == "blind").all()
+    assert (table["people_max_deviation"] == 0.0).all() and (table["people_affected"] == 0).all()
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["evaluate", "--crowd-model", "orcaa"], "did you mean 'orca'"),
+        (["evaluate", "--crowd-model", "orca", "--crowd-param", "awareness"], "NAME=VALUE"),
+        (["evaluate", "--crowd-model", "orca", "--crowd-param", "awareness=2"], "awareness must be in [0, 1]"),
+        (["evaluate", "--crowd-model", "social_force", "--crowd-param", "strength=1"], "unknown SocialForceConfig field"),
+    ],
+)
+def test_cli_crowd_model_errors_exit_2(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "ttd-gym-results").exists()
+
+
+def test_cli_runs_a_reactive_crowd_and_reports_the_burden(tmp_path):
+    out = tmp_path / "r"
+    argv = ["evaluate", "-k", "1", "--crowd-size", "24", "--position-error", "0", "--velocity-error", "0",
+            "--max-time", "5", "--crowd-model", "social_force", "--crowd-param", "awareness=1",
+            "--workers", "1", "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    table = load_results(out)
+    assert (table["crowd_model"] == "social_force").all() and len(table) == 2
+    assert (table["people_affected"] > 0).any()
+    report = (out / "report.md").read_text()
+    assert "The people's burden" in report and "`social_force`" in report
+    assert "'crowd_model': 'social_force'" in report  # the environment arguments line
