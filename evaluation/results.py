@@ -146,7 +146,7 @@ SCHEMA: tuple[Column, ...] = (
     Column("people_mean_delay", "float",
            "mean over people of their delay at the end, lost progress along the preferred direction / "
            "preferred speed [s] (negative: ahead); 0 for blind", default=0.0),
-    Column("people_affected", "int", "people whose motion left their free motion [-]; 0 for blind",
+    Column("people_affected", "int", "people who deviated more than 1e-9 m from their free motion [-]; 0 for blind",
            default=0, **_NONNEG),
 )
 

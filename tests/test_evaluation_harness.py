@@ -23,7 +23,7 @@ import pandas as pd
 import pytest
 
 from evaluation.harness import EpisodeError, evaluate
-from evaluation.results import COLUMNS, ResultStore, format_row, load_results
+from evaluation.results import COLUMNS, SCHEMA, ResultStore, format_row, load_results
 from evaluation.scenarios import Scenario, grid, make_scenario, paper_grid, scenario_seed
 from ttd_gym.errors import ConfigError
 
@@ -159,7 +159,9 @@ def test_store_round_trips_rows_exactly_and_repairs_a_truncated_line(tmp_path):
     back = load_results(path)
     assert list(back.columns) == list(COLUMNS)
     assert back["collided"].dtype == bool and back["seed"].dtype == np.int64
-    expected = pd.DataFrame(rows).assign(settings="")
+    defaults = {c.name: c.default for c in SCHEMA if not c.required and c.name not in rows[0]}
+    assert "settings" in defaults and "crowd_model" in defaults  # a runner may leave them out
+    expected = pd.DataFrame(rows).assign(**defaults)
     pd.testing.assert_frame_equal(back, expected[list(COLUMNS)], check_dtype=False)
     assert np.isinf(back["min_ttd"]).any()  # inf survives
     with open(path, "a") as f:

@@ -27,7 +27,13 @@ import numpy as np
 from ttd_gym.config import PRESETS, CrowdConfig, Discretisation, PerceptionConfig, RobotConfig
 from ttd_gym.control import ControlStep, WalkingController
 from ttd_gym.crowd import Crowd, check_generator, generate_crowd
-from ttd_gym.crowd_models import CrowdModel, CrowdModelConfig, PeopleMotion, crowd_model_config, make_crowd_model
+from ttd_gym.crowd_models import (
+    CrowdModel,
+    CrowdModelConfig,
+    PeopleMotion,
+    crowd_model_config,
+    make_crowd_model,
+)
 from ttd_gym.crowd_models.blind import BlindConfig
 from ttd_gym.errors import ConfigError, SimulationError
 from ttd_gym.geometry import Contact, clearance_motion, first_contact_motion
@@ -37,6 +43,10 @@ from ttd_gym.robot.plant import Plant, RobotState
 from ttd_gym.zones import DangerZones
 
 __all__ = ["PeopleBurden", "World", "WorldConfig", "WorldStep"]
+
+#: [m] deviation above which a person counts as affected (people who never reacted sit at rounding
+#: level, ~1e-15 m, once pieces are referred to their own start)
+_AFFECTED = 1e-9
 
 
 @dataclass(frozen=True)
@@ -86,7 +96,7 @@ class PeopleBurden:
     max_deviation: float  # [m] the largest deviation of anyone
     mean_delay: float  # [s] mean over people of their delay now
     max_delay: float  # [s] the largest delay of anyone now
-    affected: int  # [-] people whose motion differs from their free motion at some instant
+    affected: int  # [-] people who deviated more than 1e-9 m from their free motion at some instant
 
 
 class World:
@@ -215,5 +225,5 @@ class World:
             max_deviation=float(np.max(self._max_deviation)),
             mean_delay=float(np.mean(delay)),
             max_delay=float(np.max(delay)),
-            affected=int(np.count_nonzero(self._max_deviation > 0.0)),
+            affected=int(np.count_nonzero(self._max_deviation > _AFFECTED)),
         )

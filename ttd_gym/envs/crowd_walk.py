@@ -1,6 +1,7 @@
-"""``ttd_gym/CrowdWalk-v0``: a LIPM biped walking through a blind crowd under a walking MPC.
+"""``ttd_gym/CrowdWalk-v0``: a LIPM biped walking through a crowd under a walking MPC.
 
-The environment glues the domain models together (robot plant, crowd, perception, geometry) and
+The environment wraps a :class:`~ttd_gym.world.World` (robot plant, crowd model, perception,
+contacts: the one simulation loop), configured by a frozen :class:`~ttd_gym.envs.EnvConfig`, and
 delegates locomotion to a :class:`~ttd_gym.control.WalkingController` (MPC_PS or MPC_TTD from
 ``baselines``). The agent only adjusts the MPC's reference velocity; the zero action is exactly the
 plain MPC baseline of the paper.
@@ -16,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ttd_gym.config import CrowdConfig, Discretisation, PerceptionConfig, RobotConfig
+from ttd_gym.config import CrowdConfig, Discretisation, RobotConfig
 from ttd_gym.control import ControlStep, WalkingController, controller_names, make_controller
 from ttd_gym.crowd import Crowd
 from ttd_gym.envs.env_config import REWARD_WEIGHTS, EnvConfig
@@ -51,7 +52,8 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
     Implements the simulated protocol of Ciocca, Wieber and Fraichard, "Time to Danger, an
     Alternative to Passive Safety for the Locomotion of a Biped Robot in a Crowd" (IROS 2023).
     The robot starts at rest at the origin and walks along +x through a crowd of ``crowd_size``
-    people who walk towards it at constant velocity and never react (a *blind crowd*). People are
+    people who walk towards it at constant velocity and never react (a *blind crowd*; reactive
+    people with ``crowd_model="orca"`` or ``"social_force"``). People are
     perceived only inside the field of view (a disc of ``fov_radius`` around the CoM), with
     position/velocity errors, as *danger zones* that grow with time. Every sampling period ``T``
     (0.1 s for the ``fine`` preset, 1 s for ``paper``) a walking controller (MPC_TTD by default,
