@@ -3,8 +3,8 @@
 For each crowd model directory (``orca/``, ``social_force/``) and for the blind crowd (the committed
 ``results/fine`` rows of the *same scenarios*, same seeds), prints a Markdown table: episodes,
 collision rates of MPC_PS and MPC_TTD, MPC_TTD's relative reduction vs MPC_PS with its paired
-bootstrap 95 % interval and the exact McNemar p, collision velocities (median and share above the
-people's 0.5 m/s), and the people's burden. Writes it to ``results/reactive/summary.md``.
+bootstrap 95 % interval and the exact McNemar p, collision velocities (median relative velocity and
+robot speed at contact), and the people's burden. Writes it to ``results/reactive/summary.md``.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ FINE = HERE.parent / "fine" / "episodes.csv"
 
 
 def _row(label: str, df: pd.DataFrame) -> dict:
-    red = relative_reduction(df, "mpc_ps", "mpc_ttd")
+    red = relative_reduction(df, "mpc_ps", "mpc_ttd", n_boot=2000)
     test = mcnemar(df, "mpc_ps", "mpc_ttd")
     out = {"crowd": label, "crowds": test.pairs}
     for policy in ("mpc_ps", "mpc_ttd"):
@@ -31,8 +31,10 @@ def _row(label: str, df: pd.DataFrame) -> dict:
         out[f"{policy} collisions [%]"] = f"{100 * d['collided'].mean():.1f}"
         v = hit["relative_velocity"].to_numpy()
         out[f"{policy} median v_rel [m/s]"] = f"{np.median(v):.2f}" if v.size else "–"
-        out[f"{policy} v_rel > 0.5 [% of coll.]"] = f"{100 * np.mean(v > 0.5):.0f}" if v.size else "–"
+        out[f"{policy} median robot speed at contact [m/s]"] = f"{hit['robot_speed'].median():.2f}" if v.size else "–"
         out[f"{policy} median t_coll [s]"] = f"{hit['collision_time'].median():.1f}" if len(hit) else "–"
+        out[f"{policy} mean speed [m/s]"] = f"{d['mean_speed'].mean():.2f}"
+        out[f"{policy} fallbacks / episode"] = f"{d['fallbacks'].mean():.1f}"
     out["TTD reduction vs PS [%] (95 % CI)"] = f"{red.reduction:.1f} ({red.ci_low:.1f} to {red.ci_high:.1f})"
     out["McNemar p"] = f"{test.p_value:.2g} ({test.only_a} PS-only, {test.only_b} TTD-only)"
     return out
@@ -59,29 +61,55 @@ def _table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _paired(df: pd.DataFrame) -> pd.DataFrame:
+    both = df.groupby("scenario")["policy"].nunique()
+    return df[df["scenario"].isin(both[both == 2].index)]
+
+
+def _load(name: str) -> pd.DataFrame | None:
+    path = HERE / name / "episodes.csv"
+    return _paired(load_results(path)) if path.exists() else None
+
+
 def main() -> None:
+    blind_all = load_results(FINE) if FINE.exists() else None
     outcome, burden = [], []
-    scenarios: set[str] = set()
     for model in ("orca", "social_force"):
-        path = HERE / model / "episodes.csv"
-        if not path.exists():
+        df = _load(model)
+        if df is None or df.empty:
             continue
-        df = load_results(path)
-        paired = df.groupby("scenario")["policy"].nunique()
-        df = df[df["scenario"].isin(paired[paired == 2].index)]
-        scenarios |= set(df["scenario"])
-        outcome.append(_row(f"`{model}`", df))
-        burden += _burden(f"`{model}`", df)
-    if FINE.exists() and scenarios:
-        blind = load_results(FINE)
-        blind = blind[blind["scenario"].isin(scenarios)]
-        outcome.insert(0, _row("`blind` (results/fine, same crowds)", blind))
-        burden = _burden("`blind`", blind) + burden
-    text = "\n".join([
+        if blind_all is not None:  # the blind crowd on exactly these crowds (same seeds)
+            blind = blind_all[blind_all["scenario"].isin(set(df["scenario"]))]
+            outcome.append(_row(f"`blind` on the `{model}` crowds (results/fine)", blind))
+            burden += _burden(f"`blind` on the `{model}` crowds", blind)
+        outcome.append(_row(f"`{model}`, awareness 1", df))
+        burden += _burden(f"`{model}`, awareness 1", df)
+    # the awareness sweep: 0 (the blind crowd), 0.5, 1 on the crowds every point of the sweep ran
+    sweep, sweep_burden = [], []
+    for model in ("orca", "social_force"):
+        points = {1.0: _load(model), 0.5: _load(f"{model}_awareness0.5")}
+        if any(p is None or p.empty for p in points.values()) or blind_all is None:
+            continue
+        common = set(points[1.0]["scenario"]) & set(points[0.5]["scenario"])
+        points[0.0] = blind_all
+        for awareness in (0.0, 0.5, 1.0):
+            df = points[awareness][points[awareness]["scenario"].isin(common)]
+            label = f"`{model}`, awareness {awareness:g}" + (" (= blind)" if awareness == 0.0 else "")
+            sweep.append(_row(label, df))
+            sweep_burden += _burden(label, df)
+    parts = [
         "# results/reactive: summary", "",
-        "Written by `results/reactive/summarise.py` from the saved episodes only.", "",
+        "Written by `results/reactive/summarise.py` from the saved episodes only. Collision rates are % "
+        "of episodes; TTD reduction = 100 (C_PS - C_TTD) / C_PS with a paired bootstrap 95 % interval "
+        "(nan when MPC_PS has no collision); McNemar: exact two-sided test on the discordant pairs; "
+        "v_rel: relative velocity at first contact.", "",
+        "## Awareness 1 (every person reacts to the robot)", "",
         _table(outcome), "", "The people's burden (means over episodes):", "", _table(burden), "",
-    ])
+    ]
+    if sweep:
+        parts += ["## Awareness sweep (same crowds at every point)", "", _table(sweep), "",
+                  _table(sweep_burden), ""]
+    text = "\n".join(parts)
     (HERE / "summary.md").write_text(text, encoding="utf-8")
     print(text)
 
