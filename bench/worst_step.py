@@ -56,7 +56,7 @@ def main() -> None:
                     t = time.perf_counter()
                     _, _, terminated, truncated, info = env.step(env.action_space.sample())
                     steps.append(time.perf_counter() - t)
-                    solves.append(float(info["solve_time"]))
+                    solves.append(float(env.unwrapped.last_timing["solve_time"]))
                     retried += bool(info["solver_retried"])
                     if terminated or truncated:
                         break
