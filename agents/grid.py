@@ -24,7 +24,7 @@ import numpy as np
 
 from agents.seeds import training_draw
 from ttd_gym.errors import ConfigError
-from ttd_gym.validation import check_int, check_nonnegative
+from ttd_gym.validation import check_int, check_value_list
 
 __all__ = ["CONDITION_KEYS", "GRID_ENV_ID", "GridCrowdWalkEnv", "TrainingGrid"]
 
@@ -37,15 +37,7 @@ CONDITION_KEYS = ("crowd_size", "position_error", "velocity_error")
 def _values(name: str, values: Any, *, integer: bool) -> tuple:
     if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
         raise ConfigError(f"{name} must be a sequence of numbers, got {values!r}")
-    if not values:
-        raise ConfigError(f"{name} must not be empty")
-    if integer:
-        out = tuple(check_int(f"{name}[{i}]", v, minimum=0) for i, v in enumerate(values))
-    else:
-        out = tuple(check_nonnegative(f"{name}[{i}]", v) for i, v in enumerate(values))
-    if len(set(out)) != len(out):
-        raise ConfigError(f"{name} has repeated values: {list(values)!r}")
-    return out
+    return check_value_list(name, tuple(values), integer=integer)
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ttd_gym.errors import ConfigError
-from ttd_gym.validation import check_int, check_nonnegative
+from ttd_gym.validation import check_int, check_nonnegative, check_value_list
 
 __all__ = [
     "PAPER_CROWD_SIZES",
@@ -121,15 +121,7 @@ def _values(name: str, values: Iterable[float], *, integer: bool) -> tuple:
         values = tuple(values)
     except TypeError:
         raise ConfigError(f"{name} must be a sequence of numbers, got {values!r}") from None
-    if not values:
-        raise ConfigError(f"{name} must not be empty")
-    if integer:
-        values = tuple(check_int(f"{name}[{i}]", v, minimum=0) for i, v in enumerate(values))
-    else:
-        values = tuple(check_nonnegative(f"{name}[{i}]", v) for i, v in enumerate(values))
-    if len(set(values)) != len(values):
-        raise ConfigError(f"{name} has repeated values: {values!r}")
-    return values
+    return check_value_list(name, values, integer=integer)
 
 
 def grid(

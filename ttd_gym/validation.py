@@ -17,6 +17,7 @@ import numpy as np
 from ttd_gym.errors import ConfigError
 
 __all__ = [
+    "check_value_list",
     "check_finite",
     "check_positive",
     "check_nonnegative",
@@ -145,3 +146,16 @@ def from_mapping(cls: type[T], mapping: Mapping[str, Any]) -> T:
         if key not in names:
             raise unknown_key_error(f"{cls.__name__} field", key, names)
     return cls(**mapping)
+
+
+def check_value_list(name: str, values: tuple, *, integer: bool) -> tuple:
+    """A non-empty tuple of distinct values, each an int >= 0 (``integer``) or a finite float >= 0
+    (a grid axis: crowd sizes, perception errors)."""
+    if not values:
+        raise ConfigError(f"{name} must not be empty")
+    check = (lambda i, v: check_int(f"{name}[{i}]", v, minimum=0)) if integer else (
+        lambda i, v: check_nonnegative(f"{name}[{i}]", v))
+    out = tuple(check(i, v) for i, v in enumerate(values))
+    if len(set(out)) != len(out):
+        raise ConfigError(f"{name} has repeated values: {list(values)!r}")
+    return out

@@ -106,6 +106,7 @@ class MPCController:
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)
         self._levels = self.hierarchy.expand(discretisation.horizon)
+        self._friendly = any("friendly" in level for level in self._levels)  # build it only if used
         self.level_names = self.hierarchy.level_names(discretisation.horizon)
         self.reset()
 
@@ -149,7 +150,8 @@ class MPCController:
     ) -> tuple[LexProblem, list[int], Support, Any]:
         """The lexicographic problem at this instant, the hierarchy level of each problem level."""
         blocks, support, layout = self.model.blocks(
-            state, zones, reference_velocity, self.predicted_com(state, reference_velocity)
+            state, zones, reference_velocity, self.predicted_com(state, reference_velocity),
+            friendly=self._friendly,
         )
         levels: list[Level] = []
         index: list[int] = []

@@ -191,6 +191,8 @@ class MPCModel:
         zones: DangerZones,
         reference_velocity: np.ndarray,
         predicted_com: np.ndarray,
+        *,
+        friendly: bool = False,
     ) -> tuple[dict[str, Block], Support, Layout]:
         """All blocks of the MPC at this instant.
 
@@ -199,8 +201,8 @@ class MPCModel:
         ``"collision@k"`` for ``k = 1..N`` (C at instant k, one row per perceived person),
         ``"settle"`` (C at the instants ``t_N + j T``, ``j = 1..J``, of the settling tail: the CoM
         still moving towards ``p_N`` after (S), until its speed is below ``rest_speed``),
-        ``"friendly"`` (C at ``t_N`` and the settling tail with each zone grown by its person's
-        reaction and braking distance, passive friendly safety) and
+        ``"friendly"`` (only with ``friendly=True``: C at ``t_N`` and the settling tail with each
+        zone grown by its person's reaction and braking distance, passive friendly safety) and
         ``"objectives"`` (O_s and O_r, weighted). ``predicted_com`` (N+1+J, 2), or (N+1, 2) with
         the last row repeated for the tail, gives the normals of the linearised collision
         constraints (the previous plan shifted by one interval).
@@ -331,11 +333,12 @@ class MPCModel:
             # passive friendly safety (SPEC 8): at the rest instants (t_N and the settling tail)
             # each zone grown by the distance d_b = s tau_h + s^2 / (2 b_h) its person, at the
             # highest speed s = |v_hat| + |z~dot| the zone allows, needs to react and stop
-            speed = np.linalg.norm(zones.velocities, axis=1) + zones.growth
-            grow = speed * self.reaction_time + speed**2 / (2.0 * self.braking)
-            blocks["friendly"] = Block(np.vstack(rows_A[N - 1 :]),
-                                       np.concatenate(rows_l[N - 1 :]) + np.tile(grow, J + 1),
-                                       np.full((J + 1) * P, np.inf))
+            if friendly:
+                speed = np.linalg.norm(zones.velocities, axis=1) + zones.growth
+                grow = speed * self.reaction_time + speed**2 / (2.0 * self.braking)
+                blocks["friendly"] = Block(np.vstack(rows_A[N - 1 :]),
+                                           np.concatenate(rows_l[N - 1 :]) + np.tile(grow, J + 1),
+                                           np.full((J + 1) * P, np.inf))
 
         # (O_s) velocity tracking and (O_r) CoP centring at every instant 1..N
         obj_A, obj_b, obj_w = [], [], []
