@@ -31,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bool, seed: int,
-           solver_options: dict, crowd_model: str = "blind") -> dict:
+           solver_options: dict, crowd_model: str = "blind", solver: str = "") -> dict:
     """Run ``steps`` env steps in this process; per-step wall times and retry count."""
     import gymnasium as gym
 
@@ -40,11 +40,11 @@ def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bo
     kwargs = {"position_error": 0.15, "velocity_error": 0.05} if errors else {}
     if crowd_model != "blind":  # older checkouts have no crowd_model argument
         kwargs["crowd_model"] = crowd_model
-    if solver_options:
+    if solver_options or solver:
         from baselines.strategies import mpc_ps, mpc_ttd
 
         policy = mpc_ttd if controller == "mpc_ttd" else mpc_ps
-        ctrl = policy(solver_options=solver_options)
+        ctrl = policy(solver_options=solver_options, **({"solver": solver} if solver else {}))
     else:
         ctrl = controller
     env = gym.make("ttd_gym/CrowdWalk-v0", controller=ctrl, preset=preset, crowd_size=crowd_size, **kwargs)
@@ -67,11 +67,13 @@ def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bo
 
 
 def run_in(root: str, args: argparse.Namespace, controller: str, preset: str, steps: int,
-           solver_options: dict) -> dict:
+           solver_options: dict, solver: str = "") -> dict:
     cmd = [sys.executable, os.path.join(HERE, "env_step.py"), "--worker", "--controller", controller,
            "--preset", preset, "--steps", str(steps), "--crowd-size", str(args.crowd_size),
            "--seed", str(args.seed), "--solver-options", json.dumps(solver_options),
            "--crowd-model", args.crowd_model]
+    if solver:
+        cmd += ["--solver", solver]
     if args.no_errors:
         cmd.append("--no-errors")
     env = {**os.environ, "PYTHONPATH": root, "OPENBLAS_NUM_THREADS": "1"}
@@ -97,6 +99,7 @@ def main() -> None:
     parser.add_argument("--no-errors", action="store_true", help="exact perception (not what users run)")
     parser.add_argument("--reference", default=None, help="a checkout to compare against, interleaved")
     parser.add_argument("--solver-options", default="{}", help="JSON options of this checkout's MPC solver")
+    parser.add_argument("--solver", default="", help="this checkout's MPC solver backend (default: the controller's)")
     parser.add_argument("--controllers", default="mpc_ttd,mpc_ps")
     parser.add_argument("--crowd-model", default="blind", help="blind (default), orca or social_force")
     parser.add_argument("--presets", default="fine,paper")
@@ -107,7 +110,7 @@ def main() -> None:
     options = json.loads(args.solver_options)
     if args.worker:
         print(json.dumps(worker(args.controller, args.preset, args.steps, args.crowd_size,
-                                not args.no_errors, args.seed, options, args.crowd_model)))
+                                not args.no_errors, args.seed, options, args.crowd_model, args.solver)))
         return
     here = os.path.dirname(HERE)
     configs = [(c, p) for c in args.controllers.split(",") for p in args.presets.split(",")]
@@ -115,16 +118,17 @@ def main() -> None:
     for _ in range(args.rounds):
         for controller, preset in configs:
             steps = args.steps if preset == "fine" else args.paper_steps
-            for label, root, opts in (("this", here, options), ("reference", args.reference, {})):
+            for label, root, opts, solver in (("this", here, options, args.solver),
+                                              ("reference", args.reference, {}, "")):
                 if root is None:
                     continue
-                r = run_in(root, args, controller, preset, steps, opts)
+                r = run_in(root, args, controller, preset, steps, opts, solver)
                 acc = results.setdefault((controller, preset, label), {"times": [], "retries": 0})
                 acc["times"] += r["times"]
                 acc["retries"] += r["retries"]
     errors = "no perception errors" if args.no_errors else "perception errors 0.15 m / 0.05 m/s"
     print(f"CrowdWalk-v0, zero action, {args.crowd_size} people ({args.crowd_model}), {errors}, {args.rounds} rounds"
-          + (f"; options {options}" if options else ""))
+          + (f"; options {options}" if options else "") + (f"; solver {args.solver}" if args.solver else ""))
     head = f"{'controller':<8} {'preset':<6} {'checkout':<10} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>8} {'retries':>12}"
     if args.reference:
         head += f" {'speed-up':>9}"

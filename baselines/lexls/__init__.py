@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import cascade_, daqp_
+from . import cascade_, daqp_, sequential_
 from .errors import BackendNotFound, LexError, ProblemError, SolverError
 from .problem import Level, LexProblem
 from .solution import LexSolution
@@ -44,6 +44,7 @@ __all__ = ["Level", "LexProblem", "LexSolution", "solve", "backends", "LexError"
 _BACKENDS: dict[str, tuple[Callable[..., LexSolution], dict[str, Any]]] = {
     "daqp": (daqp_.solve_daqp, daqp_.OPTIONS),
     "cascade": (cascade_.solve_cascade, cascade_.OPTIONS),
+    "sequential": (sequential_.solve_sequential, sequential_.OPTIONS),
 }
 
 

@@ -69,7 +69,7 @@ class LevelCertificate:
 
 
 def certify(problem: LexProblem, x: NDArray[np.float64], *, rtol: float = 1e-6,
-            atol: float = 1e-8) -> tuple[LevelCertificate, ...]:
+            atol: float = 1e-8, band: float = 1e-12) -> tuple[LevelCertificate, ...]:
     """Check every level of ``x`` against :func:`level_optimum` (the upper levels held at ``x``).
 
     A level that costs at most ``atol`` at ``x`` is certified without a QP (no level costs less
@@ -83,7 +83,7 @@ def certify(problem: LexProblem, x: NDArray[np.float64], *, rtol: float = 1e-6,
             out.append(LevelCertificate(k, lev.name, cost, 0.0, True))
             continue
         try:
-            opt: float | None = level_optimum(problem, x, k)
+            opt: float | None = level_optimum(problem, x, k, band=band)
         except LexError:
             opt = None
         ok = opt is not None and cost <= opt * (1.0 + rtol) + atol

@@ -1,0 +1,392 @@
+"""Exact sequential backend: merged feasibility QPs first, least-squares levels only where needed.
+
+Most levels of an MPC hierarchy cost exactly zero at the optimum (every collision level that can
+be met is met), and a level of zero optimum needs no least-squares solve: its rows simply become
+hard. This backend exploits that, with one exact active-set QP solver (quadprog, Goldfarb-Idnani,
+dual, exact to rounding on a strictly convex QP) and no band widening:
+
+1. **Merged attempt.** All remaining levels but the last are imposed as hard rows, the last level
+   is the QP's cost (plus ``reg N^2 ||x||^2``, the minimum-norm rule). If this QP is feasible its
+   answer is final: every merged level costs zero (its optimum) and the last level is at its
+   optimum given them. On recorded MPC problems this settles two thirds of all steps in one QP.
+2. **Feasible prefix.** Otherwise a bisection over the remaining levels finds the longest prefix
+   that is feasible when hard (feasibility QPs: the distance to the current point as cost).
+3. **One least-squares level.** The first level that is infeasible is solved as a QP in
+   ``(y, v)``: ``min sum (w_i v_i)^2 + rho ||y||^2`` with its slacks ``v`` free and the kept rows
+   hard, re-centred (proximal point) until the step is below ``prox_tol``, then moved to the exact
+   optimum of the face quadprog reports active (``_face``).
+4. **Kept set without widening.** A solved level's rows are kept as
+   ``[min(lower, A x*), max(upper, A x*)]`` (the optimal violation vector of a least-squares level
+   is unique, so this is exactly its set of minimisers); equality rows (``lower == upper``) become
+   equalities at ``A x*`` and are *eliminated*: the problem continues in ``x = x* + Z y`` with
+   ``Z`` an orthonormal null-space basis (SVD, relative rank tolerance ``rank_tol``), so nearly
+   dependent equalities of different levels are dropped instead of making a QP inconsistent.
+   One-sided rows (the collision rows) never become thin bands.
+
+Then back to 1 with the remaining levels. The last level is, like the others, minimised exactly;
+if it is an equality level (the MPC's objectives) step 1 finishes the solve.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ProblemError, SolverError
+from .problem import LexProblem
+from .solution import LexSolution, make_solution
+
+__all__ = ["solve_sequential", "OPTIONS"]
+
+Array = NDArray[np.float64]
+
+#: Options accepted by :func:`solve_sequential` and their defaults.
+OPTIONS: dict[str, Any] = {"reg": 1e-10, "rho": 1e-9, "prox_iter": 2, "prox_tol": 1e-12,
+                           "rank_tol": 1e-10, "viol_tol": 1e-9, "widen": 1e-12, "max_widen": 1e-8,
+                           "polish": True}
+
+
+class _Infeasible(Exception):
+    """quadprog found the constraints inconsistent."""
+
+
+def _qp(P: Array, q: Array, E: Array, e: Array, G: Array, g: Array) -> tuple[Array, Array]:
+    """``min 0.5 z'Pz + q'z`` s.t. ``E z = e``, ``G z >= g``: ``(z, active rows of G)``."""
+    import quadprog  # local: importing the package must not need the solver
+
+    C = np.vstack([E, G])
+    b = np.concatenate([e, g])
+    try:
+        if b.size:
+            z, _f, _xu, _it, _lag, act = quadprog.solve_qp(P, -q, C.T, b, E.shape[0])
+        else:
+            z, _f, _xu, _it, _lag, act = quadprog.solve_qp(P, -q)
+    except ValueError as exc:
+        text = str(exc)
+        if "inconsistent" in text:
+            raise _Infeasible(text) from exc
+        raise SolverError(f"quadprog failed: {text}") from exc
+    act = np.asarray(act, dtype=np.intp)
+    act = act[act > 0] - 1 - E.shape[0]
+    return np.asarray(z), act[act >= 0]
+
+
+def _two_sided(C: Array, lo: Array, up: Array) -> tuple[Array, Array, Array]:
+    """Rows ``lo <= C y <= up`` as ``G y >= g`` (``rows`` maps each G row to its C row)."""
+    fl = np.isfinite(lo)
+    fu = np.isfinite(up)
+    rows = np.concatenate([np.flatnonzero(fl), np.flatnonzero(fu)])
+    G = np.vstack([C[fl], -C[fu]])
+    g = np.concatenate([lo[fl], -up[fu]])
+    return G, g, rows
+
+
+class _State:
+    """The kept set in the current coordinates ``x = x0 + Z y``."""
+
+    def __init__(self, n: int, x0: Array, widen: float) -> None:
+        self.widen = widen
+        self.x = x0
+        self.Z = np.eye(n)
+        self.eq = np.zeros((0, n))  # fixed rows (full space), for the null space
+        self.H = np.zeros((0, n))  # kept inequality rows (full space) and their bands
+        self.hl = np.zeros(0)
+        self.hu = np.zeros(0)
+        self.violated = np.zeros(0, dtype=bool)  # kept rows violated when kept
+
+    def keep(self, A: Array, lo: Array, up: Array, rank_tol: float, viol_tol: float) -> None:
+        """Keep rows ``A`` at the current point: equality rows fixed, the others in their band
+        ``[min(lo, A x), max(up, A x)]``; with ``viol_tol`` finite, a row violated by more than
+        ``viol_tol (1 + |a x|)`` is fixed too (its value is the same at every minimiser: the
+        optimal violation vector of a least-squares level is unique)."""
+        ax = A @ self.x
+        viol = np.maximum(lo - ax, 0.0) + np.maximum(ax - up, 0.0)
+        is_eq = (lo == up) | (viol > viol_tol * (1.0 + np.abs(ax)))
+        self._fix(A[is_eq], rank_tol)
+        ne = ~is_eq
+        self.H = np.vstack([self.H, A[ne]])
+        self.hl = np.concatenate([self.hl, np.minimum(lo[ne], ax[ne])])
+        self.hu = np.concatenate([self.hu, np.maximum(up[ne], ax[ne])])
+        self.violated = np.concatenate([self.violated, viol[ne] > 0.0])
+
+    def _fix(self, rows: Array, rank_tol: float) -> None:
+        if rows.shape[0] == 0:
+            return
+        self.eq = np.vstack([self.eq, rows])
+        _u, sv, vt = np.linalg.svd(self.eq, full_matrices=True)
+        r = int(np.sum(sv > rank_tol * max(float(sv[0]), 1e-300))) if sv.size else 0
+        self.Z = vt[r:].T
+
+    def pin(self, rank_tol: float) -> bool:
+        """Fix every kept row that was violated when kept (at its current value); False if none.
+
+        The remedy when quadprog calls a kept set that contains ``x`` inconsistent: the bands of
+        violated rows are tight at ``x`` (their violation cannot shrink), so with many of them
+        the kept set is a degenerate vertex; as equalities they are eliminated instead."""
+        if not np.any(self.violated):
+            return False
+        v = self.violated
+        self._fix(self.H[v], rank_tol)
+        self.H, self.hl, self.hu, self.violated = self.H[~v], self.hl[~v], self.hu[~v], v[~v]
+        return True
+
+    def hard(self) -> tuple[Array, Array]:
+        """The kept bands as ``G y >= g`` in ``y``."""
+        HZ = self.H @ self.Z
+        hx = self.H @ self.x
+        # widened by a few ulps of the row values, so that a band tight at x (a vertex) still
+        # contains x after rounding (quadprog calls a rounded-out vertex "inconsistent")
+        d = self.widen * (1.0 + np.abs(hx))
+        # and never narrower than x itself: the solvers' rounding may leave x a few ulps outside
+        # a band that an earlier level set
+        lo = np.minimum(self.hl - hx, 0.0) - d
+        up = np.maximum(self.hu - hx, 0.0) + d
+        G, g, _ = _two_sided(HZ, lo, up)
+        return G, g
+
+
+def _level_rows(levels: tuple, first: int, last: int) -> tuple[Array, Array, Array]:
+    if last < first:
+        n = levels[0].A.shape[1]
+        return np.zeros((0, n)), np.zeros(0), np.zeros(0)
+    A = np.vstack([lev.A for lev in levels[first:last + 1]])
+    return (A, np.concatenate([lev.lower for lev in levels[first:last + 1]]),
+            np.concatenate([lev.upper for lev in levels[first:last + 1]]))
+
+
+def _hard_qp(st: _State, A: Array, lo: Array, up: Array, P: Array, q: Array) -> Array:
+    """``y`` minimising ``0.5 y'Py + q'y`` over the kept set and ``lo <= A x <= up``."""
+    if st.Z.shape[1] == 0:  # the kept set is one point
+        ax = A @ st.x
+        slack = 1e-9 * (1.0 + np.abs(ax))
+        if np.all(ax >= lo - slack) and np.all(ax <= up + slack):
+            return np.zeros(0)
+        raise _Infeasible("the kept set is a single point outside these rows")
+    AZ = A @ st.Z
+    ax = A @ st.x
+    is_eq = lo == up
+    Gk, gk, _ = _two_sided(AZ[~is_eq], lo[~is_eq] - ax[~is_eq], up[~is_eq] - ax[~is_eq])
+    Gh, gh = st.hard()
+    y, _ = _qp(P, q, AZ[is_eq], lo[is_eq] - ax[is_eq], np.vstack([Gh, Gk]), np.concatenate([gh, gk]))
+    return y
+
+
+def _final_cost(st: _State, lev: Any, reg: float) -> tuple[Array, Array]:
+    """The last (equality) level plus ``reg N^2 ||x||^2`` as a QP cost in ``y``."""
+    w2 = lev.weights**2
+    AZ = lev.A @ st.Z
+    res = lev.upper - lev.A @ st.x
+    N2 = float(np.max(w2 * np.sum(lev.A**2, axis=1), initial=0.0)) or 1.0
+    P = 2.0 * (AZ.T @ (w2[:, None] * AZ)) + 2.0 * reg * N2 * (st.Z.T @ st.Z)
+    q = -2.0 * AZ.T @ (w2 * res) + 2.0 * reg * N2 * (st.Z.T @ st.x)
+    return P, q
+
+
+def _ls_level(st: _State, lev: Any, opts: dict[str, Any]) -> tuple[Array, int]:
+    """Level ``lev``'s exact least-squares optimum over the kept set: the new ``x``."""
+    A, lo, up, w = lev.A, lev.lower, lev.upper, lev.weights
+    m = A.shape[0]
+    Z = st.Z
+    r = Z.shape[1]
+    if r == 0:  # the kept set is one point
+        return st.x, 0
+    AZ = A @ Z
+    ax = A @ st.x
+    N2 = float(np.max(w**2 * np.sum(A**2, axis=1), initial=0.0)) or 1.0
+    rho = opts["rho"] * N2
+    P = np.zeros((r + m, r + m))
+    P[np.arange(r), np.arange(r)] = 2.0 * rho
+    P[np.arange(r, r + m), np.arange(r, r + m)] = 2.0 * w**2
+    # rows: A (x + Z y) - v in [lo, up]
+    Cy = np.hstack([AZ, -np.eye(m)])
+    is_eq = lo == up
+    Gk, gk, krow = _two_sided(Cy[~is_eq], lo[~is_eq] - ax[~is_eq], up[~is_eq] - ax[~is_eq])
+    Gh, gh = st.hard()
+    Gh = np.hstack([Gh, np.zeros((Gh.shape[0], m))])
+    E = Cy[is_eq]
+    e = lo[is_eq] - ax[is_eq]
+    G = np.vstack([Gk, Gh])
+    g = np.concatenate([gk, gh])
+    centre = np.zeros(r)
+    solves = 0
+    z = np.zeros(r + m)
+    for _ in range(opts["prox_iter"]):
+        q = np.zeros(r + m)
+        q[:r] = -2.0 * rho * centre
+        z, active = _qp(P, q, E, e, G, g)
+        solves += 1
+        step = float(np.max(np.abs(z[:r] - centre), initial=0.0))
+        centre = z[:r]
+        if step <= opts["prox_tol"] * (1.0 + float(np.max(np.abs(centre), initial=0.0))):
+            break
+    x = st.x + Z @ z[:r]
+    if opts["polish"]:
+        xp = _face(st, lev, x, z, active, Gk.shape[0], krow, ~is_eq, opts["rank_tol"])
+        if xp is not None:
+            x = xp
+    return x, solves
+
+
+def _face(st: _State, lev: Any, x: Array, z: Array, active: Array, nk: int, krow: Array,
+          ineq: NDArray[np.bool_], rank_tol: float) -> Array | None:
+    """The exact optimum of the face quadprog found active (or ``None`` if it is not better)."""
+    A, lo, up, w = lev.A, lev.lower, lev.upper, lev.weights
+    # kept rows active at a bound: equalities
+    Gh, gh = st.hard()
+    act_h = active[active >= nk] - nk
+    Eh = Gh[act_h]
+    dh = gh[act_h]
+    # level rows: equality rows always, inequality rows active at a bound
+    idx_ineq = np.flatnonzero(ineq)
+    act_k = active[active < nk]
+    rows_k = idx_ineq[krow[act_k]]
+    nl = int(np.sum(np.isfinite(lo[ineq])))
+    target = np.where(act_k < nl, lo[rows_k], up[rows_k])
+    eq_rows = np.flatnonzero(~ineq)
+    B = np.vstack([A[eq_rows], A[rows_k]]) @ st.Z
+    b = np.concatenate([lo[eq_rows], target]) - np.vstack([A[eq_rows], A[rows_k]]) @ st.x
+    wb = np.concatenate([w[eq_rows], w[rows_k]])
+    r = st.Z.shape[1]
+    y0 = z[:r]
+    # closest point to y0 on {Eh y = dh}, then least squares of B within it
+    y = y0.copy()
+    if Eh.shape[0]:
+        y = y + np.linalg.lstsq(Eh, dh - Eh @ y, rcond=rank_tol)[0]
+        _u, sv, vt = np.linalg.svd(Eh, full_matrices=True)
+        k = int(np.sum(sv > rank_tol * max(float(sv[0]), 1e-300))) if sv.size else 0
+        N = vt[k:].T
+    else:
+        N = np.eye(r)
+    if B.shape[0] and N.shape[1]:
+        y = y + N @ np.linalg.lstsq(wb[:, None] * (B @ N), wb * (b - B @ y), rcond=rank_tol)[0]
+    if not np.all(np.isfinite(y)):
+        return None
+    slack = 1e-12 * (1.0 + np.abs(gh))
+    if Gh.shape[0] and np.any(Gh @ y < gh - slack):
+        return None
+    xp = st.x + st.Z @ y
+    return xp if lev.cost(xp) <= lev.cost(x) else None
+
+
+def _robust(st: _State, fn: Any, options: dict[str, Any], remedies: list[str],
+            what: str) -> tuple[Any, int]:
+    """``fn()`` (a QP over a kept set that contains ``x``, so feasible), with remedies when
+    quadprog calls it inconsistent: the violated kept rows pinned as equalities, then the bands
+    widened tenfold up to ``max_widen``. Returns ``(fn(), tries)``; SolverError if all fail."""
+    tries = 0
+    while True:
+        tries += 1
+        try:
+            return fn(), tries
+        except _Infeasible as exc:
+            if st.pin(options["rank_tol"]):
+                remedies.append(f"pinned@{what}")
+                continue
+            if st.widen * 10.0 <= options["max_widen"]:
+                st.widen *= 10.0
+                remedies.append(f"widen {st.widen:.0e}@{what}")
+                continue
+            raise SolverError(f"quadprog calls the QP of {what} inconsistent although its kept "
+                              f"set contains the current point ({exc}; remedies tried: "
+                              f"{', '.join(remedies) or 'none'})") from exc
+
+
+def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
+                     **options: Any) -> LexSolution:
+    """Solve ``problem`` exactly (see the module docstring).
+
+    Options (``OPTIONS``): ``reg`` the minimum-norm weight of the last level (relative to its
+    largest squared row norm), ``rho`` the proximal weight of least-squares levels (relative),
+    ``prox_iter``/``prox_tol`` their proximal-point loop, ``rank_tol`` the relative rank tolerance
+    of the null spaces, ``feas_tol`` (unused bound for reporting), ``polish`` the face step.
+
+    Raises
+    ------
+    SolverError
+        quadprog failed on a QP it should solve (a least-squares level or the final QP).
+    """
+    t0 = time.perf_counter()
+    for key in ("reg", "rho", "prox_tol", "rank_tol", "viol_tol", "widen", "max_widen"):
+        v = options[key]
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            raise ProblemError(f"option {key}={v!r} must be a finite number >= 0")
+    if not (isinstance(options["prox_iter"], int) and options["prox_iter"] >= 1):
+        raise ProblemError(f"option prox_iter={options['prox_iter']!r} must be an int >= 1")
+    levels = problem.levels
+    L = len(levels)
+    n = problem.n
+    st = _State(n, np.zeros(n), options['widen'])
+    last = levels[-1]
+    last_eq = bool(np.all(last.lower == last.upper))
+    qps = 0
+    ls_levels: list[int] = []
+    merged_at: int | None = None
+    k = 0
+    rank_tol = options["rank_tol"]
+    violated = False  # the last least-squares level had a positive optimum
+    remedies: list[str] = []
+    while k < L:
+        r = st.Z.shape[1]
+        # 1. the remaining levels but the last hard, the last as the cost (skipped right after a
+        #    level that could not be met: the next one rarely can, and its own QP says so)
+        if last_eq and k == L - 1:  # only the last level left: its QP over the kept set
+            def final() -> Array:
+                P, q = _final_cost(st, last, options["reg"])
+                return _hard_qp(st, np.zeros((0, n)), np.zeros(0), np.zeros(0), P, q)
+
+            y, n_qp = _robust(st, final, options, remedies, f"level {k} ({last.name!r})")
+            qps += n_qp
+            st.x = st.x + st.Z @ y
+            merged_at = k
+            break
+        if last_eq and not violated:
+            A, lo, up = _level_rows(levels, k, L - 2)
+            P, q = _final_cost(st, last, options["reg"])
+            try:
+                qps += 1
+                y = _hard_qp(st, A, lo, up, P, q)
+                st.x = st.x + st.Z @ y
+                merged_at = k
+                break
+            except _Infeasible:
+                pass
+        hi = L - 2 if last_eq else L - 1  # levels k..hi hard: infeasible (or not yet known)
+        good = k - 1
+        if not violated:
+            # 2. longest feasible prefix k..K (K in [k-1, hi-1])
+            bad = hi
+            y_good = np.zeros(r)
+            while bad - good > 1:
+                mid = (good + bad) // 2
+                A, lo, up = _level_rows(levels, k, mid)
+                try:
+                    qps += 1
+                    y_good = _hard_qp(st, A, lo, up, np.eye(r), np.zeros(r))
+                    good = mid
+                except _Infeasible:
+                    bad = mid
+            if good >= k:
+                A, lo, up = _level_rows(levels, k, good)
+                st.x = st.x + st.Z @ y_good
+                st.keep(A, lo, up, rank_tol, options["viol_tol"])
+        # 3. the next level by least squares
+        j = good + 1
+        if j >= L:
+            break
+        (x, solves), n_qp = _robust(st, lambda: _ls_level(st, levels[j], options), options,
+                                    remedies, f"level {j} ({levels[j].name!r})")
+        qps += solves + n_qp - 1
+        ls_levels.append(j)
+        st.x = x
+        violated = levels[j].cost(x) > 0.0
+        st.keep(levels[j].A, levels[j].lower, levels[j].upper, rank_tol, options["viol_tol"])
+        k = j + 1
+    if not np.all(np.isfinite(st.x)):
+        raise SolverError("the sequential backend produced a non-finite point")
+    return make_solution(problem, st.x, status="optimal", iterations=qps,
+                         solve_time=time.perf_counter() - t0, backend="sequential",
+                         extras={"qps": qps, "ls_levels": tuple(ls_levels), "merged_at": merged_at,
+                                 "remedies": tuple(remedies), "widen_used": st.widen})
