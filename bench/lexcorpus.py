@@ -46,8 +46,11 @@ def main() -> None:
     parser.add_argument("--backend", default="daqp")
     parser.add_argument("--options", default="{}", help="backend options, JSON")
     parser.add_argument("--preset", default=None, help="only this preset")
-    parser.add_argument("--band", type=float, default=1e-12,
+    parser.add_argument("--band", type=float, default=1e-14,
                         help="the certificate's hold on the upper levels (relative)")
+    parser.add_argument("--old-certificate", action="store_true",
+                        help="the certificate before 2026-12-16: band 1e-12 on every upper row, "
+                             "equality rows included")
     parser.add_argument("--verbose", action="store_true", help="one line per uncertified problem")
     args = parser.parse_args()
     options = json.loads(args.options)
@@ -81,7 +84,8 @@ def main() -> None:
             if args.verbose:
                 print(f"{i:4d} {meta['preset']} {meta['strategy']} failed: {str(error)[:100]}")
             continue
-        cert = certify(problem, sol.x, band=args.band)
+        cert = (certify(problem, sol.x, band=1e-12, pin_equalities=False) if args.old_certificate
+                else certify(problem, sol.x, band=args.band))
         if all(c.ok for c in cert):
             row[2] += 1
             continue

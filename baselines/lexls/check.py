@@ -8,26 +8,36 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .cascade_ import level_qp, solve_quadprog
-from .errors import LexError, ProblemError
+from .errors import LexError, ProblemError, SolverError
 from .problem import LexProblem
 
-__all__ = ["level_optimum", "certify", "LevelCertificate"]
+__all__ = ["level_optimum", "certify", "LevelCertificate", "null_space"]
 
 
-def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: float = 1e-12,
-                  max_solves: int = 50) -> float:
+def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: float = 1e-14,
+                  pin_equalities: bool = True, max_solves: int = 50) -> float:
     """Level ``k``'s exact optimal cost with the levels above it held at their values at ``x``.
 
-    The upper levels' rows are kept inside ``[min(lower, A x), max(upper, A x)]`` (widened by
-    ``band (1 + |A x|)``); level ``k`` is then solved by quadprog with proximal-point iterations
-    started at ``x`` (up to ``max_solves`` QPs). A solution whose level ``k`` costs more than this
-    is not lexicographically optimal *given its own upper levels*; a solution that costs no more
-    but differs from another solver's answer got there through different upper levels.
+    "Held": no upper row may be more violated than at ``x``. An upper row ``lower < upper`` is
+    kept inside ``[min(lower, A x), max(upper, A x)]``, widened by ``band (1 + |A x|)`` (a few
+    ulps by default: rounding room, not freedom); an equality row (``lower == upper``) is pinned
+    at its value ``A x`` and eliminated (``pin_equalities``; else it gets the same band). Level
+    ``k`` is then solved by quadprog with proximal-point iterations started at ``x`` (up to
+    ``max_solves`` QPs). A solution whose level ``k`` costs more than this is not
+    lexicographically optimal *given its own upper levels*.
+
+    Why the band is tiny: on the MPC's hierarchies a lower level's optimum can move by 1e-5
+    relative when the upper rows are given 1e-12 of room (docs/solver.md measures it), i.e. a
+    wider band lets the certificate buy a lower level with an upper level's deterioration.
+    If quadprog calls the held set inconsistent (it contains ``x``; rounding at a vertex), the
+    band is widened tenfold, up to 1e-12.
 
     Raises
     ------
     ProblemError
         ``k`` is not a level index or ``x`` has the wrong shape.
+    SolverError
+        quadprog fails at every band.
     """
     if not (isinstance(k, (int, np.integer)) and 0 <= k < len(problem)):
         raise ProblemError(f"level index k = {k!r} must be an int in 0..{len(problem) - 1}")
@@ -40,19 +50,54 @@ def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: 
     ax = Ah @ x
     lo = np.concatenate([lev.lower for lev in levs]) if levs else np.zeros(0)
     up = np.concatenate([lev.upper for lev in levs]) if levs else np.zeros(0)
-    d = band * (1.0 + np.abs(ax))
+    pinned = (lo == up) if pin_equalities else np.zeros(lo.shape, dtype=bool)
+    Z = null_space(Ah[pinned])
     lev = problem.levels[k]
     w = lev.weights
     rho = 1e-8 * (float(np.max(w * np.linalg.norm(lev.A, axis=1), initial=0.0)) or 1.0) ** 2
-    c = x.copy()
+    H = Ah[~pinned] @ Z
+    hx = ax[~pinned]
+    b = band
+    while True:
+        d = b * (1.0 + np.abs(hx))
+        hl = np.minimum(lo[~pinned], hx) - d - hx
+        hu = np.maximum(up[~pinned], hx) + d - hx
+        try:
+            y = _prox_level(Z.shape[1], lev.A @ Z, lev.lower - lev.A @ x, lev.upper - lev.A @ x, w,
+                            rho, H, hl, hu, max_solves)
+            break
+        except SolverError:
+            if b * 10.0 > 1e-12 * (1.0 + 1e-9):
+                raise
+            b *= 10.0
+    return lev.cost(x + Z @ y)
+
+
+def null_space(M: NDArray[np.float64], rank_tol: float = 1e-12) -> NDArray[np.float64]:
+    """Orthonormal basis (columns) of the null space of ``M`` (SVD, relative ``rank_tol``)."""
+    n = M.shape[1]
+    if M.shape[0] == 0:
+        return np.eye(n)
+    _u, sv, vt = np.linalg.svd(M, full_matrices=True)
+    r = int(np.sum(sv > rank_tol * max(float(sv[0]), 1e-300))) if sv.size else 0
+    return vt[r:].T
+
+
+def _prox_level(r: int, A: NDArray[np.float64], lo: NDArray[np.float64], up: NDArray[np.float64],
+                w: NDArray[np.float64], rho: float, H: NDArray[np.float64], hl: NDArray[np.float64],
+                hu: NDArray[np.float64], max_solves: int) -> NDArray[np.float64]:
+    """``y`` minimising ``sum (w v)^2`` over ``lo <= A y - v <= up``, ``hl <= H y <= hu`` by
+    proximal-point iterations from ``y = 0``."""
+    if r == 0:
+        return np.zeros(0)
+    c = np.zeros(r)
     for _ in range(max_solves):
-        z, _ = solve_quadprog(*level_qp(n, lev.A, lev.lower, lev.upper, w, rho, c, Ah,
-                                          np.minimum(lo, ax) - d, np.maximum(up, ax) + d))
-        done = np.max(np.abs(z[:n] - c), initial=0.0) <= 1e-13 * (1 + np.max(np.abs(c), initial=0.0))
-        c = z[:n]
+        z, _ = solve_quadprog(*level_qp(r, A, lo, up, w, rho, c, H, hl, hu))
+        done = np.max(np.abs(z[:r] - c), initial=0.0) <= 1e-13 * (1 + np.max(np.abs(c), initial=0.0))
+        c = z[:r]
         if done:
             break
-    return lev.cost(c)
+    return c
 
 
 @dataclass(frozen=True)
@@ -69,7 +114,8 @@ class LevelCertificate:
 
 
 def certify(problem: LexProblem, x: NDArray[np.float64], *, rtol: float = 1e-6,
-            atol: float = 1e-8, band: float = 1e-12) -> tuple[LevelCertificate, ...]:
+            atol: float = 1e-8, band: float = 1e-14,
+            pin_equalities: bool = True) -> tuple[LevelCertificate, ...]:
     """Check every level of ``x`` against :func:`level_optimum` (the upper levels held at ``x``).
 
     A level that costs at most ``atol`` at ``x`` is certified without a QP (no level costs less
@@ -83,7 +129,8 @@ def certify(problem: LexProblem, x: NDArray[np.float64], *, rtol: float = 1e-6,
             out.append(LevelCertificate(k, lev.name, cost, 0.0, True))
             continue
         try:
-            opt: float | None = level_optimum(problem, x, k, band=band)
+            opt: float | None = level_optimum(problem, x, k, band=band,
+                                                    pin_equalities=pin_equalities)
         except LexError:
             opt = None
         ok = opt is not None and cost <= opt * (1.0 + rtol) + atol

@@ -46,7 +46,7 @@ Array = NDArray[np.float64]
 #: Options accepted by :func:`solve_sequential` and their defaults.
 OPTIONS: dict[str, Any] = {"reg": 1e-10, "rho": 1e-9, "prox_iter": 2, "prox_tol": 1e-12,
                            "rank_tol": 1e-10, "viol_tol": 1e-9, "widen": 1e-12, "max_widen": 1e-8,
-                           "polish": True}
+                           "soft_rows": 48}
 
 
 class _Infeasible(Exception):
@@ -71,7 +71,7 @@ def _qp(P: Array, q: Array, E: Array, e: Array, G: Array, g: Array) -> tuple[Arr
         raise SolverError(f"quadprog failed: {text}") from exc
     act = np.asarray(act, dtype=np.intp)
     act = act[act > 0] - 1 - E.shape[0]
-    return np.asarray(z), act[act >= 0]
+    return np.asarray(z), act[act >= 0], np.asarray(_lag)[E.shape[0]:]
 
 
 def _two_sided(C: Array, lo: Array, up: Array) -> tuple[Array, Array, Array]:
@@ -97,14 +97,14 @@ class _State:
         self.hu = np.zeros(0)
         self.violated = np.zeros(0, dtype=bool)  # kept rows violated when kept
 
-    def keep(self, A: Array, lo: Array, up: Array, rank_tol: float, viol_tol: float) -> None:
-        """Keep rows ``A`` at the current point: equality rows fixed, the others in their band
-        ``[min(lo, A x), max(up, A x)]``; with ``viol_tol`` finite, a row violated by more than
-        ``viol_tol (1 + |a x|)`` is fixed too (its value is the same at every minimiser: the
-        optimal violation vector of a least-squares level is unique)."""
+    def keep(self, A: Array, lo: Array, up: Array, rank_tol: float) -> None:
+        """Keep rows ``A`` at the current point: equality rows fixed (eliminated), the others in
+        their band ``[min(lo, A x), max(up, A x)]`` (Kanoun's rule: exact, because the optimal
+        violation vector of a least-squares level is unique). A violated row's band is tight
+        at ``x``; :meth:`pin` makes such rows equalities when quadprog finds that degenerate."""
         ax = A @ self.x
         viol = np.maximum(lo - ax, 0.0) + np.maximum(ax - up, 0.0)
-        is_eq = (lo == up) | (viol > viol_tol * (1.0 + np.abs(ax)))
+        is_eq = lo == up
         self._fix(A[is_eq], rank_tol)
         ne = ~is_eq
         self.H = np.vstack([self.H, A[ne]])
@@ -170,7 +170,7 @@ def _hard_qp(st: _State, A: Array, lo: Array, up: Array, P: Array, q: Array) -> 
     is_eq = lo == up
     Gk, gk, _ = _two_sided(AZ[~is_eq], lo[~is_eq] - ax[~is_eq], up[~is_eq] - ax[~is_eq])
     Gh, gh = st.hard()
-    y, _ = _qp(P, q, AZ[is_eq], lo[is_eq] - ax[is_eq], np.vstack([Gh, Gk]), np.concatenate([gh, gk]))
+    y, _, _ = _qp(P, q, AZ[is_eq], lo[is_eq] - ax[is_eq], np.vstack([Gh, Gk]), np.concatenate([gh, gk]))
     return y
 
 
@@ -185,8 +185,18 @@ def _final_cost(st: _State, lev: Any, reg: float) -> tuple[Array, Array]:
     return P, q
 
 
-def _ls_level(st: _State, lev: Any, opts: dict[str, Any]) -> tuple[Array, int]:
-    """Level ``lev``'s exact least-squares optimum over the kept set: the new ``x``."""
+def _ls_level(st: _State, lev: Any, opts: dict[str, Any],
+              guess: Array | None = None) -> tuple[Array, int]:
+    """Level ``lev``'s exact least-squares optimum over the kept set: ``(new x, QPs solved)``.
+
+    One QP in ``(y, v)`` with a slack ``v_i`` for each row of a *soft* subset ``S`` and the other
+    rows of the level hard. A large level (more than ``soft_rows`` rows) starts with ``S`` = its
+    rows violated at ``guess`` (and its equality rows); a hard row whose multiplier says that a
+    slack would take it beyond ``viol_tol`` of violation joins ``S`` and the QP is re-solved,
+    until no hard row would (the KKT conditions of the whole level); an infeasible subset gives
+    ``S`` = every row. Each QP has the proximal term ``rho N^2 ||y - c||^2``, re-centred
+    ``prox_iter`` times (proximal point; ``c = 0`` first: the current point).
+    """
     A, lo, up, w = lev.A, lev.lower, lev.upper, lev.weights
     m = A.shape[0]
     Z = st.Z
@@ -197,78 +207,59 @@ def _ls_level(st: _State, lev: Any, opts: dict[str, Any]) -> tuple[Array, int]:
     ax = A @ st.x
     N2 = float(np.max(w**2 * np.sum(A**2, axis=1), initial=0.0)) or 1.0
     rho = opts["rho"] * N2
-    P = np.zeros((r + m, r + m))
-    P[np.arange(r), np.arange(r)] = 2.0 * rho
-    P[np.arange(r, r + m), np.arange(r, r + m)] = 2.0 * w**2
-    # rows: A (x + Z y) - v in [lo, up]
-    Cy = np.hstack([AZ, -np.eye(m)])
     is_eq = lo == up
-    Gk, gk, krow = _two_sided(Cy[~is_eq], lo[~is_eq] - ax[~is_eq], up[~is_eq] - ax[~is_eq])
-    Gh, gh = st.hard()
-    Gh = np.hstack([Gh, np.zeros((Gh.shape[0], m))])
-    E = Cy[is_eq]
-    e = lo[is_eq] - ax[is_eq]
-    G = np.vstack([Gk, Gh])
-    g = np.concatenate([gk, gh])
-    centre = np.zeros(r)
-    solves = 0
-    z = np.zeros(r + m)
-    for _ in range(opts["prox_iter"]):
-        q = np.zeros(r + m)
-        q[:r] = -2.0 * rho * centre
-        z, active = _qp(P, q, E, e, G, g)
-        solves += 1
-        step = float(np.max(np.abs(z[:r] - centre), initial=0.0))
-        centre = z[:r]
-        if step <= opts["prox_tol"] * (1.0 + float(np.max(np.abs(centre), initial=0.0))):
-            break
-    x = st.x + Z @ z[:r]
-    if opts["polish"]:
-        xp = _face(st, lev, x, z, active, Gk.shape[0], krow, ~is_eq, opts["rank_tol"])
-        if xp is not None:
-            x = xp
-    return x, solves
-
-
-def _face(st: _State, lev: Any, x: Array, z: Array, active: Array, nk: int, krow: Array,
-          ineq: NDArray[np.bool_], rank_tol: float) -> Array | None:
-    """The exact optimum of the face quadprog found active (or ``None`` if it is not better)."""
-    A, lo, up, w = lev.A, lev.lower, lev.upper, lev.weights
-    # kept rows active at a bound: equalities
-    Gh, gh = st.hard()
-    act_h = active[active >= nk] - nk
-    Eh = Gh[act_h]
-    dh = gh[act_h]
-    # level rows: equality rows always, inequality rows active at a bound
-    idx_ineq = np.flatnonzero(ineq)
-    act_k = active[active < nk]
-    rows_k = idx_ineq[krow[act_k]]
-    nl = int(np.sum(np.isfinite(lo[ineq])))
-    target = np.where(act_k < nl, lo[rows_k], up[rows_k])
-    eq_rows = np.flatnonzero(~ineq)
-    B = np.vstack([A[eq_rows], A[rows_k]]) @ st.Z
-    b = np.concatenate([lo[eq_rows], target]) - np.vstack([A[eq_rows], A[rows_k]]) @ st.x
-    wb = np.concatenate([w[eq_rows], w[rows_k]])
-    r = st.Z.shape[1]
-    y0 = z[:r]
-    # closest point to y0 on {Eh y = dh}, then least squares of B within it
-    y = y0.copy()
-    if Eh.shape[0]:
-        y = y + np.linalg.lstsq(Eh, dh - Eh @ y, rcond=rank_tol)[0]
-        _u, sv, vt = np.linalg.svd(Eh, full_matrices=True)
-        k = int(np.sum(sv > rank_tol * max(float(sv[0]), 1e-300))) if sv.size else 0
-        N = vt[k:].T
+    if m <= opts["soft_rows"] or guess is None:
+        soft = np.ones(m, dtype=bool)
     else:
-        N = np.eye(r)
-    if B.shape[0] and N.shape[1]:
-        y = y + N @ np.linalg.lstsq(wb[:, None] * (B @ N), wb * (b - B @ y), rcond=rank_tol)[0]
-    if not np.all(np.isfinite(y)):
-        return None
-    slack = 1e-12 * (1.0 + np.abs(gh))
-    if Gh.shape[0] and np.any(Gh @ y < gh - slack):
-        return None
-    xp = st.x + st.Z @ y
-    return xp if lev.cost(xp) <= lev.cost(x) else None
+        ag = A @ guess
+        soft = is_eq | (ag < lo) | (ag > up)
+    Gh, gh = st.hard()
+    solves = 0
+    while True:
+        S = np.flatnonzero(soft)
+        hrd = np.flatnonzero(~soft)
+        ms = S.size
+        P = np.zeros((r + ms, r + ms))
+        P[np.arange(r), np.arange(r)] = 2.0 * rho
+        P[np.arange(r, r + ms), np.arange(r, r + ms)] = 2.0 * w[S] ** 2
+        # soft rows: A_S (x + Z y) - v in [lo, up]; hard rows: A_H (x + Z y) in [lo, up]
+        Cs = np.hstack([AZ[S], -np.eye(ms)])
+        eqs = is_eq[S]
+        Gs, gs, _ = _two_sided(Cs[~eqs], lo[S][~eqs] - ax[S][~eqs], up[S][~eqs] - ax[S][~eqs])
+        Ch = np.hstack([AZ[hrd], np.zeros((hrd.size, ms))])
+        Gk, gk, hrow = _two_sided(Ch, lo[hrd] - ax[hrd], up[hrd] - ax[hrd])
+        Gkept = np.hstack([Gh, np.zeros((Gh.shape[0], ms))])
+        E = Cs[eqs]
+        e = lo[S][eqs] - ax[S][eqs]
+        G = np.vstack([Gs, Gk, Gkept])
+        g = np.concatenate([gs, gk, gh])
+        centre = np.zeros(r)
+        try:
+            for it in range(opts["prox_iter"]):
+                q = np.zeros(r + ms)
+                q[:r] = -2.0 * rho * centre
+                z, _active, lag = _qp(P, q, E, e, G, g)
+                solves += 1
+                step = float(np.max(np.abs(z[:r] - centre), initial=0.0))
+                centre = z[:r]
+                # a hard row with multiplier lam would, given a slack, be violated by
+                # lam / (2 w^2): it joins S (checked after the first solve of each S)
+                lam = lag[Gs.shape[0]:Gs.shape[0] + Gk.shape[0]]
+                rows = hrd[hrow]
+                wants = rows[lam > 2.0 * w[rows] ** 2 * opts["viol_tol"]]
+                if wants.size:  # not optimal: every hard row at its bound joins S
+                    wants = np.union1d(wants, rows[lam > 0.0])
+                    break
+                if step <= opts["prox_tol"] * (1.0 + float(np.max(np.abs(centre), initial=0.0))):
+                    break
+        except _Infeasible:
+            if soft.all():
+                raise
+            soft[:] = True
+            continue
+        if wants.size == 0:
+            return st.x + Z @ z[:r], solves
+        soft[wants] = True
 
 
 def _robust(st: _State, fn: Any, options: dict[str, Any], remedies: list[str],
@@ -371,18 +362,30 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
             if good >= k:
                 A, lo, up = _level_rows(levels, k, good)
                 st.x = st.x + st.Z @ y_good
-                st.keep(A, lo, up, rank_tol, options["viol_tol"])
+                st.keep(A, lo, up, rank_tol)
         # 3. the next level by least squares
         j = good + 1
         if j >= L:
             break
-        (x, solves), n_qp = _robust(st, lambda: _ls_level(st, levels[j], options), options,
+        guess = None
+        if levels[j].m > options["soft_rows"]:
+            # which rows a large level violates: a guess from the last level's optimum without
+            # it (the reference motion), corrected by the level's own multipliers (_ls_level)
+            guess = st.x
+            if last_eq:
+                try:
+                    qps += 1
+                    P, q = _final_cost(st, last, options["reg"])
+                    guess = st.x + st.Z @ _hard_qp(st, np.zeros((0, n)), np.zeros(0), np.zeros(0), P, q)
+                except _Infeasible:
+                    pass
+        (x, solves), n_qp = _robust(st, lambda: _ls_level(st, levels[j], options, guess), options,
                                     remedies, f"level {j} ({levels[j].name!r})")
         qps += solves + n_qp - 1
         ls_levels.append(j)
         st.x = x
         violated = levels[j].cost(x) > 0.0
-        st.keep(levels[j].A, levels[j].lower, levels[j].upper, rank_tol, options["viol_tol"])
+        st.keep(levels[j].A, levels[j].lower, levels[j].upper, rank_tol)
         k = j + 1
     if not np.all(np.isfinite(st.x)):
         raise SolverError("the sequential backend produced a non-finite point")
