@@ -5,7 +5,7 @@ condition; optionally only rows with perception errors), re-runs each scenario, 
 many rows are bit-identical on every deterministic column (all but ``wall_time`` and the
 ``settings`` key). A code change that claims not to alter results must print all rows identical.
 
-    python bench/replay_results.py [--dir results/fine] [--count 24] [--errors-only]
+    python bench/replay_results.py [--dir results/fine] [--count 24] [--errors-only] [--solver daqp]
 """
 
 from __future__ import annotations
@@ -34,6 +34,9 @@ def main() -> None:
     parser.add_argument("--dir", default="results/fine")
     parser.add_argument("--count", type=int, default=24)
     parser.add_argument("--errors-only", action="store_true")
+    parser.add_argument("--solver", default="daqp",
+                        help="the MPC's solver the rows were made with (daqp: every result committed "
+                             "before 2026-12-16; sequential: the default since)")
     parser.add_argument("--max-length", type=int, default=None, help="only rows with episode_length <= this")
     args = parser.parse_args()
     df = pd.read_csv(f"{args.dir}/episodes.csv")
@@ -46,7 +49,8 @@ def main() -> None:
     for _, row in picks.iterrows():
         scenario = Scenario(int(row.crowd_size), float(row.position_error), float(row.velocity_error),
                             int(row.crowd_index), int(row.seed))
-        new = run_episode(row.policy, scenario, preset=row.preset)
+        new = run_episode(row.policy, scenario, preset=row.preset,
+                          env_kwargs={"controller_options": {"solver": args.solver}})
         diff = [c for c in df.columns if c not in SKIP and c in new and not same(row[c], new[c])]
         identical += not diff
         status = "identical" if not diff else "DIFFERS in " + ", ".join(

@@ -98,6 +98,11 @@ def _param_value(text: str) -> object:
 
 def _crowd_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
+        "--solver", default=None,
+        help="the MPC's lexls backend: sequential (default, exact) or daqp (the solver of the "
+             "results committed before 2026-12-16; reproduces and resumes them), or cascade",
+    )
+    parser.add_argument(
         "--crowd-model", default="blind",
         help="how the true people move: blind (default, the paper's crowd), orca or social_force",
     )
@@ -105,6 +110,17 @@ def _crowd_arguments(parser: argparse.ArgumentParser) -> None:
         "--crowd-param", action="append", default=[], metavar="NAME=VALUE",
         help="a crowd-model parameter, e.g. awareness=0.5 (repeatable; see docs/world.md)",
     )
+
+
+def _solver_kwargs(args: argparse.Namespace) -> dict[str, object]:
+    """``controller_options`` of ``--solver`` (the MPC's lexls backend), checked."""
+    if args.solver is None:
+        return {}
+    from baselines.lexls import backends
+    from ttd_gym.validation import check_choice
+
+    check_choice("--solver", args.solver, backends())
+    return {"controller_options": {"solver": args.solver}}
 
 
 def _crowd_kwargs(args: argparse.Namespace) -> dict[str, object]:
@@ -178,6 +194,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     )
     env_kwargs = {} if args.max_time is None else {"max_time": args.max_time}
     env_kwargs.update(_crowd_kwargs(args))
+    env_kwargs.update(_solver_kwargs(args))
     check_choice("--executor", args.executor, EXECUTORS)
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
@@ -288,6 +305,7 @@ def _render(args: argparse.Namespace) -> int:
     frames: list[np.ndarray] = []
     env_kwargs = {} if args.max_time is None else {"max_time": args.max_time}
     env_kwargs.update(_crowd_kwargs(args))
+    env_kwargs.update(_solver_kwargs(args))
     row = run_episode(args.policy, scenario, preset, env_kwargs, frame_sink=frames.append)
     fps = args.fps if args.fps is not None else 1.0 / ttd_gym.preset(preset).period
     if fps <= 0:

@@ -10,7 +10,10 @@ rows of the same (policy, preset) carry another digest, naming both settings.
 Environment arguments equal to the environment's defaults are dropped before digesting, so
 ``max_time=20`` (the default) and no ``max_time`` are the same settings. The crowd model
 (``crowd_model``, ``crowd_params``) enters only when it is not the default blind crowd, with its
-full validated parameters (so blind rows keep their digests).
+full validated parameters (so blind rows keep their digests). The MPC's solver backend
+(``controller_options={"solver": ...}``) enters whenever it is not ``"daqp"`` (the solver of
+every result made before the exact ``"sequential"`` backend became the default), so rows of the
+two solvers never share a digest.
 """
 
 from __future__ import annotations
@@ -119,6 +122,31 @@ def _canonical_crowd(kept: dict[str, Any]) -> dict[str, Any]:
     return dict(sorted(kept.items()))
 
 
+#: The MPC's solver when every result before 2026-12-16 was made: rows made with it keep the
+#: digest they had before the solver became a setting.
+LEGACY_SOLVER = "daqp"
+
+
+def _default_solver() -> str:
+    from baselines.mpc.controller import MPCController
+
+    return str(inspect.signature(MPCController.__init__).parameters["solver"].default)
+
+
+def _canonical_controller(kept: dict[str, Any]) -> dict[str, Any]:
+    """The MPC's solver enters the settings whenever it is not :data:`LEGACY_SOLVER`, *including*
+    when it is the default (so results made with the old default and the new one never mix, and
+    ``controller_options={"solver": "daqp"}`` resumes the older results). The other controller
+    options enter as given."""
+    options = dict(kept.pop("controller_options", None) or {})
+    solver = options.pop("solver", _default_solver())
+    if solver != LEGACY_SOLVER:
+        kept["solver"] = solver
+    if options:
+        kept["controller_options"] = options
+    return dict(sorted(kept.items()))
+
+
 def episode_settings(
     identity: Mapping[str, Any],
     controller: str,
@@ -131,7 +159,7 @@ def episode_settings(
         k: v for k, v in sorted(env_kwargs.items())
         if not (k in defaults and _same(standard_json(v), standard_json(defaults[k])))
     }
-    kept = _canonical_crowd(kept)
+    kept = _canonical_controller(_canonical_crowd(kept))
     settings: dict[str, Any] = {
         "policy": dict(identity),
         "controller": controller,

@@ -40,7 +40,8 @@ def test_committed_results_fine_rows_are_reproduced(policy, scenario):
     s = Scenario(int(row["crowd_size"]), float(row["position_error"]), float(row["velocity_error"]),
                  int(row["crowd_index"]), int(row["seed"]))
     assert s.id == scenario
-    new = run_episode(policy, s, "fine")
+    # results/fine was made with the MPC's earlier default solver, DAQP
+    new = run_episode(policy, s, "fine", {"controller_options": {"solver": "daqp"}})
     assert row["crowd_model"] == new["crowd_model"] == "blind"
     for column, value in new.items():
         if column == "wall_time":
@@ -65,11 +66,16 @@ def test_blind_settings_digest_is_unchanged_and_reactive_models_enter_it():
     # recorded by `ttd-gym evaluate --max-time 6` on main before crowd models existed (1622b42)
     before = "752cafd31e167a37"
     for kwargs in ({}, {"crowd_model": "blind"}, {"crowd_model": "blind", "crowd_params": {}}):
-        assert digest(episode_settings(identity, "mpc_ps", {"max_time": 6.0, **kwargs}, 0)) == before
-    orca = episode_settings(identity, "mpc_ps", {"crowd_model": "orca"}, 0)
+        # the default solver (sequential) is another setting: never the digest of DAQP's rows
+        new = episode_settings(identity, "mpc_ps", {"max_time": 6.0, **kwargs}, 0)
+        assert new["env_kwargs"]["solver"] == "sequential" and digest(new) != before
+    daqp = {"controller_options": {"solver": "daqp"}}
+    for kwargs in ({}, {"crowd_model": "blind"}, {"crowd_model": "blind", "crowd_params": {}}):
+        assert digest(episode_settings(identity, "mpc_ps", {"max_time": 6.0, **daqp, **kwargs}, 0)) == before
+    orca = episode_settings(identity, "mpc_ps", {"crowd_model": "orca", **daqp}, 0)
     assert orca["env_kwargs"]["crowd_model"] == "orca"
     assert orca["env_kwargs"]["crowd_params"]["responsibility"] == 1.0  # all parameters, defaults pinned
-    same = episode_settings(identity, "mpc_ps", {"crowd_model": "orca", "crowd_params": {"awareness": 1.0}}, 0)
+    same = episode_settings(identity, "mpc_ps", {"crowd_model": "orca", "crowd_params": {"awareness": 1.0}, **daqp}, 0)
     assert digest(same) == digest(orca)
     half = episode_settings(identity, "mpc_ps", {"crowd_model": "orca", "crowd_params": {"awareness": 0.5}}, 0)
     sf = episode_settings(identity, "mpc_ps", {"crowd_model": "social_force"}, 0)

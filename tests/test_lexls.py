@@ -11,7 +11,7 @@ from baselines.lexls.check import level_optimum
 from baselines.lexls.generate import mpc_like
 from ttd_gym.errors import TTDGymError
 
-BACKENDS = ["daqp", "cascade", "cascade-retry"]  # the last: the MPC's retry settings
+BACKENDS = ["sequential", "daqp", "cascade", "cascade-retry"]  # the last: the MPC's retry settings
 
 
 def _solve(p: LexProblem, backend: str):
@@ -97,7 +97,7 @@ def test_small_random_hierarchies_agree(seed: int) -> None:
 
 
 @pytest.mark.parametrize("backend, seed", [("daqp", s) for s in range(3)]
-                         + [("cascade", s) for s in range(6)])
+                         + [("cascade", s) for s in range(6)] + [("sequential", s) for s in range(6)])
 def test_mpc_size_every_level_optimal_given_upper_levels(backend: str, seed: int) -> None:
     # lexicographic optimality certificate: no level can be improved without changing the levels
     # above it (an exact QP per level); DAQP's early stop or a biased cascade would fail it
@@ -201,9 +201,9 @@ def test_messages_name_level_index_and_name() -> None:
 
 def test_backend_not_found_lists_and_suggests() -> None:
     p = LexProblem((Level.equality([[1.0]], [0.0]),))
-    with pytest.raises(BackendNotFound, match=r"'daqq'.*\['daqp', 'cascade'\].*did you mean 'daqp'"):
+    with pytest.raises(BackendNotFound, match=r"'daqq'.*\['sequential', 'daqp', 'cascade'\].*did you mean 'daqp'"):
         solve(p, "daqq")
-    assert backends() == ("daqp", "cascade")
+    assert backends() == ("sequential", "daqp", "cascade")
 
 
 def test_unknown_option_and_bad_x0() -> None:

@@ -1,10 +1,13 @@
 """Lexicographic (prioritised) linear least squares.
 
 Levels of rows ``lower <= A x <= upper`` are minimised in priority order: level 0's weighted
-squared violation first, then level 1's among the minimisers of level 0, and so on. Two backends
-give the same answer:
+squared violation first, then level 1's among the minimisers of level 0, and so on. Three
+backends give the same answer (to their accuracy):
 
-``"daqp"`` (default)
+``"sequential"`` (default)
+    Exact: merged feasibility QPs first, a least-squares QP only for the levels that cannot be
+    met, all with quadprog, equalities eliminated (see :mod:`baselines.lexls.sequential_`).
+``"daqp"``
     DAQP's hierarchical mode, one C call per problem, with the row-normalisation of DAQP corrected
     exactly (see :mod:`baselines.lexls.daqp_`).
 ``"cascade"``
@@ -42,9 +45,9 @@ __all__ = ["Level", "LexProblem", "LexSolution", "solve", "backends", "LexError"
            "SolverError", "BackendNotFound"]
 
 _BACKENDS: dict[str, tuple[Callable[..., LexSolution], dict[str, Any]]] = {
+    "sequential": (sequential_.solve_sequential, sequential_.OPTIONS),
     "daqp": (daqp_.solve_daqp, daqp_.OPTIONS),
     "cascade": (cascade_.solve_cascade, cascade_.OPTIONS),
-    "sequential": (sequential_.solve_sequential, sequential_.OPTIONS),
 }
 
 
@@ -53,7 +56,7 @@ def backends() -> tuple[str, ...]:
     return tuple(_BACKENDS)
 
 
-def solve(problem: LexProblem, backend: str = "daqp", *, x0: ArrayLike | None = None,
+def solve(problem: LexProblem, backend: str = "sequential", *, x0: ArrayLike | None = None,
           **options: Any) -> LexSolution:
     """Solve a lexicographic least-squares problem.
 
@@ -61,7 +64,7 @@ def solve(problem: LexProblem, backend: str = "daqp", *, x0: ArrayLike | None = 
     ----------
     problem : LexProblem
         The hierarchy (validated on construction).
-    backend : str, default "daqp"
+    backend : str, default "sequential"
         One of :func:`backends`.
     x0 : array_like, shape (n,), optional
         Warm start (used by ``"daqp"``; ignored by ``"cascade"``).

@@ -46,7 +46,7 @@ Array = NDArray[np.float64]
 #: Options accepted by :func:`solve_sequential` and their defaults.
 OPTIONS: dict[str, Any] = {"reg": 1e-10, "rho": 1e-9, "prox_iter": 2, "prox_tol": 1e-12,
                            "rank_tol": 1e-10, "viol_tol": 1e-9, "widen": 1e-12, "max_widen": 1e-8,
-                           "soft_rows": 48}
+                           "soft_rows": 48, "guess": "daqp"}
 
 
 class _Infeasible(Exception):
@@ -262,6 +262,16 @@ def _ls_level(st: _State, lev: Any, opts: dict[str, Any],
         soft[wants] = True
 
 
+def _daqp_guess(problem: LexProblem) -> Array | None:
+    """DAQP's answer to the whole problem (its hierarchical mode, ~1 ms), or None if it fails."""
+    from . import daqp_
+
+    try:
+        return np.asarray(daqp_.solve_daqp(problem, None, **daqp_.OPTIONS).x)
+    except Exception:  # any failure only means no guess
+        return None
+
+
 def _robust(st: _State, fn: Any, options: dict[str, Any], remedies: list[str],
             what: str) -> tuple[Any, int]:
     """``fn()`` (a QP over a kept set that contains ``x``, so feasible), with remedies when
@@ -304,6 +314,10 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
         v = options[key]
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
             raise ProblemError(f"option {key}={v!r} must be a finite number >= 0")
+    if options["guess"] not in ("daqp", "objective"):
+        raise ProblemError(f"option guess={options['guess']!r} must be 'daqp' or 'objective'")
+    if not (isinstance(options["soft_rows"], int) and options["soft_rows"] >= 0):
+        raise ProblemError(f"option soft_rows={options['soft_rows']!r} must be an int >= 0")
     if not (isinstance(options["prox_iter"], int) and options["prox_iter"] >= 1):
         raise ProblemError(f"option prox_iter={options['prox_iter']!r} must be an int >= 1")
     levels = problem.levels
@@ -318,6 +332,7 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     k = 0
     rank_tol = options["rank_tol"]
     violated = False  # the last least-squares level had a positive optimum
+    daqp_guess: Array | None = None
     remedies: list[str] = []
     while k < L:
         r = st.Z.shape[1]
@@ -369,16 +384,19 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
             break
         guess = None
         if levels[j].m > options["soft_rows"]:
-            # which rows a large level violates: a guess from the last level's optimum without
-            # it (the reference motion), corrected by the level's own multipliers (_ls_level)
-            guess = st.x
-            if last_eq:
+            # which rows a large level violates: a guess (DAQP's answer to the whole problem, or
+            # the last level's optimum without this one: the reference motion), corrected by the
+            # level's own multipliers (_ls_level), so the guess never changes the answer
+            if options["guess"] == "daqp" and daqp_guess is None:
+                daqp_guess = _daqp_guess(problem)
+            guess = daqp_guess if options["guess"] == "daqp" else None
+            if guess is None and last_eq:
                 try:
                     qps += 1
                     P, q = _final_cost(st, last, options["reg"])
                     guess = st.x + st.Z @ _hard_qp(st, np.zeros((0, n)), np.zeros(0), np.zeros(0), P, q)
                 except _Infeasible:
-                    pass
+                    guess = st.x
         (x, solves), n_qp = _robust(st, lambda: _ls_level(st, levels[j], options, guess), options,
                                     remedies, f"level {j} ({levels[j].name!r})")
         qps += solves + n_qp - 1

@@ -46,6 +46,9 @@ class MPCController:
     Beyond the end of the followed plan the robot stands, the CoP servoing the capture point onto
     itself.
 
+    ``solver`` is the lexls backend of every step: ``"sequential"`` (default: exact, see
+    ``docs/solver.md``) or ``"daqp"`` (the default before 2026-12-16: every committed result made
+    before then used it, and ``solver="daqp"`` reproduces them), or ``"cascade"``.
     If the solver raises (e.g. a DAQP exit flag it does not document), the same problem is solved
     again with ``retry_solver`` (the reference cascade by default, with ``retry_options``:
     :data:`RETRY_OPTIONS` for the cascade) and ``extras["retried"]`` is set.
@@ -55,7 +58,7 @@ class MPCController:
         self,
         hierarchy: Hierarchy | Callable[[int], Hierarchy],
         *,
-        solver: str = "daqp",
+        solver: str = "sequential",
         solver_options: dict[str, Any] | None = None,
         retry_solver: str | None = "cascade",
         retry_options: dict[str, Any] | None = None,
@@ -67,6 +70,13 @@ class MPCController:
         braking: float = 1.0,
         tolerance: float = 1e-3,
     ) -> None:
+        from baselines.lexls import backends
+
+        if solver not in backends():
+            raise ConfigError(f"solver = {solver!r} is not a lexls backend; available: {list(backends())}")
+        if retry_solver is not None and retry_solver not in backends():
+            raise ConfigError(f"retry_solver = {retry_solver!r} is not a lexls backend; available: "
+                              f"{list(backends())} or None")
         self._hierarchy_spec = hierarchy
         self.solver = solver
         self.solver_options = dict(solver_options or {})

@@ -153,6 +153,9 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
       still models every person as moving at constant velocity.
     * ``crowd_params``: dict of the crowd model's parameters (e.g. ``{"awareness": 0.5}``);
       unknown names raise with the known ones.
+    * ``controller_options``: keyword arguments of the named controller's factory, e.g.
+      ``{"solver": "daqp"}`` for the MPC's solver backend (default ``"sequential"``; ``"daqp"``
+      reproduces results made before it was the default; see ``docs/solver.md``).
 
     Every invalid argument raises :class:`~ttd_gym.errors.ConfigError` naming it.
 
@@ -168,7 +171,9 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Version History
 
     * v0: initial version; ``crowd_model``/``crowd_params`` added (the default, ``"blind"``, keeps
-      every episode bit for bit); ``info["solve_time"]`` moved to ``last_timing``.
+      every episode bit for bit); ``info["solve_time"]`` moved to ``last_timing``;
+      ``controller_options`` added, and the MPC's default solver is now ``"sequential"`` (exact;
+      ``controller_options={"solver": "daqp"}`` gives the earlier episodes).
     """
 
     metadata: dict[str, Any] = {"render_modes": list(_RENDER_MODES), "render_fps": 10}
@@ -193,11 +198,22 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         crowd_model: str = "blind",
         crowd_params: Mapping[str, Any] | None = None,
+        controller_options: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
+        if controller_options is not None and not isinstance(controller_options, Mapping):
+            raise ConfigError(f"controller_options must be a mapping of keyword arguments of the "
+                              f"controller's factory, got {controller_options!r}")
         if isinstance(controller, str):
             check_choice("controller", controller, controller_names())
-            self.controller: WalkingController = make_controller(controller)
+            try:
+                self.controller: WalkingController = make_controller(controller, **dict(controller_options or {}))
+            except TypeError as error:  # an argument the factory does not take
+                raise ConfigError(f"controller_options {dict(controller_options or {})!r} do not fit the "
+                                  f"controller {controller!r}: {error}") from None
+        elif controller_options:
+            raise ConfigError("controller_options only apply to a controller given by name; configure "
+                              f"a controller object itself (got options {dict(controller_options)!r})")
         elif isinstance(controller, WalkingController):
             self.controller = controller
         else:
