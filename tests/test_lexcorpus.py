@@ -110,3 +110,35 @@ def test_episode_rows_count_the_solver_retries() -> None:
             break
     env.close()
     assert row["solver_retries"] == retried
+
+
+@pytest.mark.slow
+def test_default_backend_solves_every_problem_and_is_certified_on_every_fine_one(corpus) -> None:
+    """The default (sequential) backend raises on none of the 126 problems, and its answer is
+    certified optimal (every level within 1e-6 relative + 1e-8 of its optimum given the upper
+    levels) on every `fine` problem, DAQP's failures included. (On `paper` it is certified on
+    about half: docs/solver.md says why; that part of the goal is open.)"""
+    uncertified = []
+    for i, (problem, meta) in enumerate(corpus):
+        sol = solve(problem)  # no exception, on any
+        assert sol.backend == "sequential" and np.all(np.isfinite(sol.x))
+        if meta["preset"] == "fine" and not all(c.ok for c in certify(problem, sol.x)):
+            uncertified.append(i)
+    assert uncertified == []
+
+
+@pytest.mark.slow
+def test_certificate_holds_upper_levels_to_a_few_ulps_not_1e_12(corpus) -> None:
+    """A 1e-12 hold lets the certificate buy a lower level with an upper level's deterioration:
+    on this `paper` MPC_PS problem the objectives' optimum drops by ~3e-5 relative between a hold
+    of 1e-14 and one of 1e-12 (docs/solver.md), far beyond the 1e-6 the certificate tests."""
+    from baselines.lexls.check import level_optimum
+
+    problem, meta = corpus[80]
+    assert (meta["preset"], meta["strategy"], meta["seed"], meta["step"]) == ("paper", "mpc_ps", 9000, 3)
+    x = solve(problem).x
+    k = len(problem) - 1
+    tight = level_optimum(problem, x, k)
+    loose = level_optimum(problem, x, k, band=1e-12, pin_equalities=False)
+    assert loose < tight * (1 - 1e-5)
+    assert problem.levels[k].cost(x) <= tight * (1 + 1e-6) + 1e-8
