@@ -43,6 +43,7 @@ or any other qpsolvers backend name.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -52,7 +53,7 @@ from .errors import ProblemError, SolverError
 from .problem import Level, LexProblem
 from .solution import LexSolution, make_solution
 
-__all__ = ["solve_cascade", "OPTIONS", "level_qp", "solve_quadprog"]
+__all__ = ["solve_cascade", "OPTIONS", "level_qp", "solve_quadprog", "QPSolver", "QPResult"]
 
 #: Options accepted by :func:`solve_cascade` and their defaults.
 OPTIONS: dict[str, Any] = {"reg": 1e-8, "min_norm": True, "qp_solver": "quadprog", "max_iter": 2000,
@@ -120,6 +121,44 @@ def _solve_quadprog_active(P: Array, q: Array, C: Array, lo: Array,
     side[col_row[act]] = col_side[act]
     side[rows[eq]] = 2
     return np.asarray(z), int(iters[0]), side
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """One QP's answer: ``z``, the solver's iterations and, where the solver reports it, its
+    active set (per row of ``C``: ``0`` inactive, ``-1`` at ``lo``, ``+1`` at ``up``, ``2`` an
+    equality), else ``None``."""
+
+    z: Array
+    iterations: int
+    active: NDArray[np.int8] | None = None
+
+
+class QPSolver:
+    """A QP backend of the cascade: ``solve(P, q, C, lo, up) -> QPResult`` for
+    ``min 0.5 z'Pz + q'z`` s.t. ``lo <= C z <= up``.
+
+    ``"quadprog"`` (exact active set, reports it), ``"proxqp"`` (proxsuite's dense API),
+    ``"daqp"`` (DAQP's plain QP mode) or any qpsolvers backend name; only quadprog reports an
+    active set (``reports_active_set``)."""
+
+    def __init__(self, name: str, *, max_iter: int = 2000, eps_abs: float = 1e-10) -> None:
+        self.name = name
+        self.max_iter = int(max_iter)
+        self.eps_abs = float(eps_abs)
+        self.reports_active_set = name == "quadprog"
+
+    def solve(self, P: Array, q: Array, C: Array, lo: Array, up: Array) -> QPResult:
+        if self.name == "quadprog":
+            z, its, side = _solve_quadprog_active(P, q, C, lo, up)
+            return QPResult(z, its, side)
+        if self.name == "proxqp":
+            z, its = _solve_proxqp(P, q, C, lo, up, self.max_iter, self.eps_abs)
+        elif self.name == "daqp":
+            z, its = _solve_daqp_qp(P, q, C, lo, up, self.max_iter)
+        else:
+            z, its = _solve_qpsolvers(P, q, C, lo, up, self.name, self.max_iter, self.eps_abs)
+        return QPResult(z, its)
 
 
 def _solve_proxqp(P: Array, q: Array, C: Array, lo: Array, up: Array, max_iter: int,
@@ -343,18 +382,7 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     prox_iter = max(1, int(options["prox_iter"]))
     prox_tol = float(options["prox_tol"])
 
-    last_side: list[NDArray[np.int8]] = []  # quadprog's active set of the last QP solved
-
-    def qp(P: Array, q: Array, C: Array, lo: Array, up: Array) -> tuple[Array, int]:
-        if solver == "quadprog":
-            z, its, side = _solve_quadprog_active(P, q, C, lo, up)
-            last_side[:] = [side]
-            return z, its
-        if solver == "proxqp":
-            return _solve_proxqp(P, q, C, lo, up, max_iter, eps_abs)
-        if solver == "daqp":
-            return _solve_daqp_qp(P, q, C, lo, up, max_iter)
-        return _solve_qpsolvers(P, q, C, lo, up, solver, max_iter, eps_abs)
+    backend = QPSolver(solver, max_iter=max_iter, eps_abs=eps_abs)
 
     t0 = time.perf_counter()
     n = problem.n
@@ -378,11 +406,11 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
         Ah, lo0, up0, scale = kept_parts()
         return Ah, lo0 - t * scale, up0 + t * scale
 
-    def qp_widening(build: Any) -> tuple[Array, int]:
+    def qp_widening(build: Any) -> QPResult:
         nonlocal tol_k
         while True:
             try:
-                return qp(*build(*kept(tol_k)))
+                return backend.solve(*build(*kept(tol_k)))
             except SolverError:
                 if tol_k * 10.0 > tol_max * (1.0 + 1e-12):
                     raise
@@ -406,30 +434,32 @@ def solve_cascade(problem: LexProblem, x0: NDArray[np.float64] | None = None,
             centre = np.zeros(n)
             while solves < prox_iter:
                 c_ = centre
-                z, it = qp_widening(lambda Ah, loh, uph: level_qp(
+                res = qp_widening(lambda Ah, loh, uph: level_qp(
                     n, lev.A, lev.lower, lev.upper, w, rho, c_, Ah, loh, uph))
-                iterations += it
+                z = res.z
+                iterations += res.iterations
                 solves += 1
                 x = z[:n]
                 step = float(np.max(np.abs(x - centre), initial=0.0))
                 centre = x
                 if step <= prox_tol * (1.0 + float(np.max(np.abs(x), initial=0.0))):
                     break
-            if polish and solver == "quadprog":
+            if polish and res.active is not None:
                 Ah, lo0, up0, scale = kept_parts()
                 y = _polish_level(x, lev, Ah, lo0 - tol_k * scale, up0 + tol_k * scale, lo0, up0,
-                                  last_side[0], rank_tol)
+                                  res.active, rank_tol)
                 x = x if y is None else y
                 polished.append(y is not None)
             ax = lev.A @ x
         prox_solves.append(solves)
         kept_ax.append(ax)  # keep the level (Kanoun): bounds moved to include A x*
     if options["min_norm"] and len(skipped) < len(problem):
-        x, it = qp_widening(lambda Ah, loh, uph: (2.0 * np.eye(n), np.zeros(n), Ah, loh, uph))
-        iterations += it
-        if polish and solver == "quadprog":
+        res = qp_widening(lambda Ah, loh, uph: (2.0 * np.eye(n), np.zeros(n), Ah, loh, uph))
+        x = res.z
+        iterations += res.iterations
+        if polish and res.active is not None:
             Ah, lo0, up0, scale = kept_parts()
-            side = last_side[0]
+            side = res.active
             act = side != 0
             # the minimum-norm point of the active face: the min-norm solution of its equalities
             y = _lstsq_min(Ah[act], np.where(side[act] == -1, lo0[act], up0[act]), rank_tol)
