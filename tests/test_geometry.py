@@ -82,7 +82,8 @@ def test_fast_crossing_inside_one_interval_is_found_with_analytic_time(period: f
     crowd = Crowd.from_people([[0.6, start_y]], [[0.0, speed]], radius=R)
     ends = crowd.positions_at(np.array([0.0, period]))[:, 0]
     assert np.all(np.linalg.norm(ends, axis=1) > 2 * R)  # no overlap at the sampling instants
-    assert clearance(traj, crowd, R, 0.0, period, dt=period) > 0.0  # sampling at T misses it
+    assert clearance(traj, crowd, R, 0.0, period, dt=period, tol=None) > 0.0  # sampling at T misses it
+    assert clearance(traj, crowd, R, 0.0, period, dt=period) == pytest.approx(0.6 - 2 * R, abs=1e-9)  # exact
 
     contact = first_contact(traj, crowd, R)
     assert contact is not None

@@ -403,6 +403,257 @@ def _first_contact_pieces(
     return None
 
 
+# --- clearance: the exact minimum surface distance ------------------------------------------------
+
+DEFAULT_CLEARANCE_TOL = 1e-9  # [m] the exact clearance is at most this above the true minimum
+_CLEARANCE_SPLIT = 8  # sub-brackets per split of a bracket whose curvature is undecided
+_MIN_BRACKET = 1e-9  # [s] an undecided bracket shorter than this is no longer split
+_NEWTON_ITERATIONS = 60  # safeguarded Newton steps at most (each converges or halves the bracket)
+_NEWTON_TIME_TOL = 1e-12  # [s] a Newton step this short ends the root search
+
+
+@dataclass(frozen=True)
+class _LinearPieces:
+    """People on linear pieces: on ``[times[m], times[m + 1]]`` person ``j`` is at
+    ``origins[m, j] + velocities[m, j] (t - t_ref[m])`` (a :class:`PeopleMotion`, or a crowd as one
+    piece referred to ``t = 0``, which is the crowd's own arithmetic)."""
+
+    times: np.ndarray  # (m + 1,)
+    t_ref: np.ndarray  # (m,)
+    origins: np.ndarray  # (m, Z, 2)
+    velocities: np.ndarray  # (m, Z, 2)
+
+    def piece(self, t: np.ndarray) -> np.ndarray:
+        """Piece index of each time (the piece that starts at a boundary wins)."""
+        return np.minimum(np.maximum(np.searchsorted(self.times, t, side="right") - 1, 0), self.t_ref.size - 1)
+
+    def positions_at(self, t: np.ndarray) -> np.ndarray:
+        """Centres ``t.shape + (Z, 2)`` (the arithmetic of :meth:`PeopleMotion.positions_at`)."""
+        k = self.piece(t)
+        return self.origins[k] + self.velocities[k] * (t - self.t_ref[k])[..., None, None]
+
+
+def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Dot products over the last axis (of length 2)."""
+    return x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1]
+
+
+class _Pairs:
+    """(bracket, person) pairs still in question: ``g = ||d||^2`` with ``d = c - z_j`` on brackets
+    ``[ta, tb]`` inside one LIPM interval ``k`` and one people piece ``p``."""
+
+    def __init__(self, trajectory: LIPMTrajectory, people: _LinearPieces) -> None:
+        self.omega = float(trajectory.omega)
+        self.times = np.asarray(trajectory.times, dtype=np.float64)
+        self.states = np.asarray(trajectory.states, dtype=np.float64)
+        self.u = np.asarray(trajectory.cop_velocities, dtype=np.float64)
+        self.people = people
+
+    def evaluate(
+        self, t: np.ndarray, k: np.ndarray, p: np.ndarray, j: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """CoM states (n, 3, 2), ``d`` (n, 2), ``w = d_dot`` (n, 2) and ``g`` (n,) at times ``t`` on
+        LIPM interval ``k`` and people piece ``p`` for person ``j`` (all (n,))."""
+        state = _propagate_many(self.states[k], self.u[k], t - self.times[k], self.omega)
+        velocity = self.people.velocities[p, j]
+        z = self.people.origins[p, j] + velocity * (t - self.people.t_ref[p])[:, None]
+        d = state[:, 0] - z
+        w = state[:, 1] - velocity
+        return state, d, w, _dot(d, d)
+
+    def bounds(
+        self,
+        dt: np.ndarray,
+        u: np.ndarray,
+        state_a: np.ndarray,
+        d_a: np.ndarray,
+        w_a: np.ndarray,
+        g_a: np.ndarray,
+        g_b: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(lower bound on g, lower bound on g'', upper bound on g'')`` over each bracket.
+
+        Brackets (shape B) of length ``dt`` whose CoP velocity is ``u`` (B + (2,)) and whose start
+        state is ``state_a`` (B + (3, 2)); ``d_a``, ``w_a``, ``g_a``, ``g_b`` broadcast against them
+        (e.g. (n, Z, 2) against (n, 1, 2)). ``g'' = 2 (||w||^2 + d . c_ddot)``, and from ``a``:
+        ``c_dot(a+s) - c_dot(a) = (c_dot(a) - p_dot)(cosh ws - 1) + c_ddot(a) sinh(ws) / w`` and
+        ``c_ddot(a+s) - c_ddot(a) = (c_dot(a) - p_dot) w sinh(ws) + c_ddot(a)(cosh ws - 1)``, both
+        bounded in norm by their value at ``s = dt`` (the people's velocity is constant). With
+        ``g'' <= M``: ``g >= chord - M s (dt - s) / 2``, minimised over ``s`` in closed form.
+        """
+        w = self.omega
+        ch1 = np.cosh(w * dt) - 1.0
+        sh = np.sinh(w * dt)
+        lag = _norm(state_a[..., 1, :] - u)  # ||c_dot(a) - p_dot||
+        acc = _norm(state_a[..., 2, :])  # ||c_ddot(a)||
+        dv = lag * ch1 + acc * sh / w  # >= ||w(t) - w(a)||
+        da = lag * w * sh + acc * ch1  # >= ||c_ddot(t) - c_ddot(a)||
+        speed = _norm(w_a)
+        v_hi = speed + dv
+        v_lo = np.maximum(speed - dv, 0.0)
+        q = _dot(d_a, state_a[..., 2, :])  # d(a) . c_ddot(a)
+        # |d . c_ddot - d(a) . c_ddot(a)| <= ||d - d(a)|| ||c_ddot|| + ||d(a)|| ||c_ddot - c_ddot(a)||
+        var = v_hi * dt * (acc + da) + np.sqrt(g_a) * da
+        m_lo = 2.0 * (v_lo * v_lo + q - var)
+        m_hi = 2.0 * (v_hi * v_hi + q + var)
+        m = np.maximum(m_hi, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.minimum(np.maximum(0.5 * dt - (g_b - g_a) / (m * dt), 0.0), dt)
+            lower = g_a + (g_b - g_a) * (s / dt) - 0.5 * m * s * (dt - s)
+        lower = np.where((m > 0.0) & (dt > 0.0), lower, np.minimum(g_a, g_b))
+        return lower, m_lo, m_hi
+
+
+def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarray, tol: float | None) -> float:
+    """The minimum centre-to-centre distance [m] between the CoM and the people.
+
+    ``t`` (sorted, both ends of the window, every interior people boundary): with ``tol=None`` the
+    minimum over these samples; otherwise over the whole window ``[t[0], t[-1]]`` to ``tol`` [m],
+    never above the sampled value. The samples (and every interior LIPM interval boundary) cut the
+    window into brackets on which the CoM and each person move smoothly. For each (bracket, person)
+    with ``g = ||c - z_j||^2``: the pair is discarded when :meth:`_Pairs.bounds`'s lower bound
+    ``>= (best - tol)^2`` (``best``: the smallest distance attained so far) or when ``g''`` is
+    certified ``<= 0`` (concave: the minimum is at an end, already attained); certified ``g'' > 0``
+    (convex) puts the minimum at an end or at the root of ``g'``, found by safeguarded Newton;
+    otherwise the bracket is split and its pieces are examined again (down to ``_MIN_BRACKET``, where
+    the bound leaves at most ``M _MIN_BRACKET^2 / 8`` unresolved).
+    """
+    c_states = trajectory.state(t)
+    diff = people.positions_at(t) - c_states[:, None, 0, :]
+    distance = np.linalg.norm(diff, axis=2)
+    sampled = float(np.min(distance))
+    if tol is None or not t[-1] > t[0]:
+        return sampled
+    inner = trajectory.times[1:-1]
+    inner = inner[(inner > t[0]) & (inner < t[-1])]
+    if inner.size and not np.all(np.isin(inner, t)):  # cut at the LIPM boundaries too
+        t = np.union1d(t, inner)
+        c_states = trajectory.state(t)
+        diff = people.positions_at(t) - c_states[:, None, 0, :]
+        distance = np.linalg.norm(diff, axis=2)
+    pairs = _Pairs(trajectory, people)
+    ta, tb = t[:-1], t[1:]
+    mid = 0.5 * (ta + tb)  # strictly inside the window, so inside both the trajectory and the motion
+    k = np.searchsorted(pairs.times, mid, side="right") - 1
+    p = np.searchsorted(people.times, mid, side="right") - 1
+    best = sampled
+    target = max(best - tol, 0.0)
+    # a first, Lipschitz screen: ||d|| changes at most (CoM speed bound + person's speed) per second
+    dt = tb - ta
+    lag = _norm(c_states[:-1, 1] - pairs.u[k])
+    com_speed = _norm(c_states[:-1, 1]) + lag * (np.cosh(pairs.omega * dt) - 1.0) + _norm(
+        c_states[:-1, 2]) * np.sinh(pairs.omega * dt) / pairs.omega
+    people_speed = np.max(_norm(people.velocities), axis=1)  # (m,) fastest person on each piece
+    rate = (com_speed + people_speed[p]) * dt
+    i, j = np.nonzero(distance[:-1] + distance[1:] - rate[:, None] < 2.0 * target)
+    if i.size == 0:
+        return best
+    # the pairs in question, flattened, with the bracket's own smooth functions at both ends:
+    # d = c - z (continuous), w = c_dot - z_dot with the bracket's people piece
+    ta_, tb_, kk, pp, jj = ta[i], tb[i], k[i], p[i], j
+    st_a = c_states[:-1][i]
+    velocity = people.velocities[pp, jj]
+    da_, db_ = -diff[:-1][i, j], -diff[1:][i, j]
+    wa_ = st_a[:, 1] - velocity
+    wb_ = c_states[1:, 1][i] - velocity
+    ga_, gb_ = distance[:-1][i, j] ** 2, distance[1:][i, j] ** 2
+    lower, lo_, hi_ = pairs.bounds(tb_ - ta_, pairs.u[kk], st_a, da_, wa_, ga_, gb_)
+    keep = (lower < target * target) & (hi_ > 0.0)  # concave pairs have their minimum at an end
+    if not np.any(keep):
+        return best
+    ta_, tb_, kk, pp, jj, st_a = ta_[keep], tb_[keep], kk[keep], pp[keep], jj[keep], st_a[keep]
+    da_, db_, wa_, wb_, ga_, gb_ = da_[keep], db_[keep], wa_[keep], wb_[keep], ga_[keep], gb_[keep]
+    lo_, hi_ = lo_[keep], hi_[keep]
+    while True:
+        convex = lo_ > 0.0
+        inside = convex & (_dot(da_, wa_) < 0.0) & (_dot(db_, wb_) > 0.0)  # else the minimum is at an end
+        if np.any(inside):
+            best = min(best, _newton_minimum(pairs, ta_[inside], tb_[inside], kk[inside], pp[inside], jj[inside]))
+        split = ~convex & (tb_ - ta_ > _MIN_BRACKET)
+        if not np.any(split):
+            return best
+        # split the undecided brackets into _CLEARANCE_SPLIT pieces and evaluate the new cuts
+        m = int(np.count_nonzero(split))
+        lo, hi = ta_[split], tb_[split]
+        cuts = lo[:, None] + (hi - lo)[:, None] * (np.arange(_CLEARANCE_SPLIT + 1) / _CLEARANCE_SPLIT)
+        cuts[:, -1] = hi
+        kk, pp, jj = (np.repeat(x[split], _CLEARANCE_SPLIT) for x in (kk, pp, jj))
+        inner_k, inner_p, inner_j = (x.reshape(m, _CLEARANCE_SPLIT)[:, 1:].reshape(-1) for x in (kk, pp, jj))
+        s_new, d_new, w_new, g_new = pairs.evaluate(cuts[:, 1:-1].reshape(-1), inner_k, inner_p, inner_j)
+        best = min(best, math.sqrt(float(np.min(g_new))))
+
+        def chain(at_a: np.ndarray, new: np.ndarray, at_b: np.ndarray | None) -> np.ndarray:
+            parts = [at_a[:, None], new.reshape((m, _CLEARANCE_SPLIT - 1) + new.shape[1:])]
+            return np.concatenate(parts + ([] if at_b is None else [at_b[:, None]]), axis=1)
+
+        st_a = chain(st_a[split], s_new, None).reshape(-1, 3, 2)
+        d_all = chain(da_[split], d_new, db_[split])
+        w_all = chain(wa_[split], w_new, wb_[split])
+        g_all = chain(ga_[split], g_new, gb_[split])
+        ta_, tb_ = cuts[:, :-1].reshape(-1), cuts[:, 1:].reshape(-1)
+        da_, db_ = d_all[:, :-1].reshape(-1, 2), d_all[:, 1:].reshape(-1, 2)
+        wa_, wb_ = w_all[:, :-1].reshape(-1, 2), w_all[:, 1:].reshape(-1, 2)
+        ga_, gb_ = g_all[:, :-1].reshape(-1), g_all[:, 1:].reshape(-1)
+        lower, lo_, hi_ = pairs.bounds(tb_ - ta_, pairs.u[kk], st_a, da_, wa_, ga_, gb_)
+        target = max(best - tol, 0.0)
+        keep = (lower < target * target) & (hi_ > 0.0)
+        if not np.any(keep):
+            return best
+        ta_, tb_, kk, pp, jj, st_a = ta_[keep], tb_[keep], kk[keep], pp[keep], jj[keep], st_a[keep]
+        da_, db_, wa_, wb_, ga_, gb_ = da_[keep], db_[keep], wa_[keep], wb_[keep], ga_[keep], gb_[keep]
+        lo_, hi_ = lo_[keep], hi_[keep]
+
+
+def _newton_minimum(
+    pairs: _Pairs, lo: np.ndarray, hi: np.ndarray, k: np.ndarray, p: np.ndarray, j: np.ndarray
+) -> float:
+    """Smallest distance attained at the roots of ``g'`` inside convex brackets with
+    ``g'(lo) < 0 < g'(hi)`` (safeguarded Newton on ``g'``, vectorised over the brackets)."""
+    lo, hi = lo.copy(), hi.copy()
+    w = pairs.omega
+    start, state, u = pairs.times[k], pairs.states[k], pairs.u[k]
+    c0, v0, a0 = state[:, 0], state[:, 1], state[:, 2]
+    velocity = pairs.people.velocities[p, j]
+    z0 = pairs.people.origins[p, j] - velocity * pairs.people.t_ref[p][:, None]  # z = z0 + velocity t
+    resolution = max(_NEWTON_TIME_TOL, 4.0 * math.ulp(float(np.max(np.abs(hi)))))
+    t = 0.5 * (lo + hi)
+    best = math.inf
+    for _ in range(_NEWTON_ITERATIONS):
+        tau = (t - start)[:, None]
+        ch, sh = np.cosh(w * tau), np.sinh(w * tau)
+        d = c0 + v0 * sh / w + a0 * (ch - 1.0) / w**2 + u * (tau - sh / w) - (z0 + velocity * t[:, None])
+        rel = v0 * ch + a0 * sh / w + u * (1.0 - ch) - velocity
+        acc = (v0 - u) * w * sh + a0 * ch
+        best = min(best, float(np.min(_dot(d, d))))
+        slope = _dot(d, rel)  # g' / 2
+        curve = _dot(rel, rel) + _dot(d, acc)  # g'' / 2
+        below = slope < 0.0
+        lo = np.where(below, t, lo)
+        hi = np.where(below, hi, t)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = t - slope / curve
+        if np.all(((curve > 0.0) & (np.abs(step - t) <= resolution)) | (slope == 0.0) | (hi - lo <= resolution)):
+            break
+        t = np.where((curve > 0.0) & (step > lo) & (step < hi), step, 0.5 * (lo + hi))
+    return math.sqrt(best)
+
+
+def _clearance_common(
+    name: str, trajectory: object, robot_radius: float, dt: float, tol: float | None
+) -> tuple[LIPMTrajectory, float, float, float | None]:
+    trajectory = _check_trajectory(name, trajectory)
+    robot_radius = check_nonnegative(f"{name} robot_radius", robot_radius)
+    dt = check_positive(f"{name} dt", dt)
+    if tol is not None:
+        tol = check_positive(f"{name} tol", tol)
+    return trajectory, robot_radius, dt, tol
+
+
+def _sample_times(a: float, b: float, dt: float) -> np.ndarray:
+    count = max(1, math.ceil((b - a) / dt - 1e-9))
+    return np.linspace(a, b, count + 1)
+
+
 def clearance(
     trajectory: LIPMTrajectory,
     crowd: Crowd,
@@ -410,50 +661,54 @@ def clearance(
     t_start: float,
     t_end: float,
     dt: float = 0.01,
+    tol: float | None = DEFAULT_CLEARANCE_TOL,
 ) -> float:
     """Smallest surface-to-surface distance [m] between the robot disc and any true person.
 
-    ``||c(t) - z(t)|| - robot_radius - R_person`` minimised over ``[t_start, t_end]`` sampled
-    uniformly at a step ``<= dt`` [s], both ends included (a sampled value, not certified: it can
-    overestimate the true minimum by at most ``(max relative speed) dt / 2``). Negative when the
-    discs overlap; ``inf`` for an empty crowd.
+    ``||c(t) - z(t)|| - robot_radius - R_person`` minimised over ``[t_start, t_end]`` in continuous
+    time, exact to ``tol`` [m] (default 1e-9): the value is attained at some instant (so it is not
+    below the true minimum beyond float rounding) and at most ``tol`` above it. The search starts
+    from uniform samples at a step ``<= dt`` [s] (both ends included) and refines every bracket
+    between samples that could hold a smaller value (see :func:`_min_distance`); the result is never
+    above the sampled minimum. ``tol=None`` returns that sampled minimum (the metric before it was
+    made exact, which can overestimate the true minimum by up to ``(max relative speed) dt / 2``).
+    Negative when the discs overlap; ``inf`` for an empty crowd.
     """
-    trajectory = _check_trajectory("clearance", trajectory)
+    trajectory, robot_radius, dt, tol = _clearance_common("clearance", trajectory, robot_radius, dt, tol)
     if not isinstance(crowd, Crowd):
         raise ConfigError(f"clearance: crowd must be a Crowd, got {type(crowd).__name__}")
-    robot_radius = check_nonnegative("clearance robot_radius", robot_radius)
-    dt = check_positive("clearance dt", dt)
     a, b = _window("clearance", trajectory, t_start, t_end)
     if len(crowd) == 0:
         return math.inf
-    count = max(1, math.ceil((b - a) / dt - 1e-9))
-    t = np.linspace(a, b, count + 1)
-    c = trajectory.position(t)
-    people = crowd.positions_at(t)
-    distance = np.linalg.norm(people - c[:, None, :], axis=2)
-    return float(np.min(distance) - robot_radius - crowd.radius)
+    pieces = _LinearPieces(np.array([a, b]), np.zeros(1), crowd.positions[None], crowd.velocities[None])
+    distance = _min_distance(trajectory, pieces, _sample_times(a, b, dt), tol)
+    return float(distance - robot_radius - crowd.radius)
 
 
-def clearance_motion(trajectory: LIPMTrajectory, motion: PeopleMotion, robot_radius: float, dt: float = 0.01) -> float:
+def clearance_motion(
+    trajectory: LIPMTrajectory,
+    motion: PeopleMotion,
+    robot_radius: float,
+    dt: float = 0.01,
+    tol: float | None = DEFAULT_CLEARANCE_TOL,
+) -> float:
     """:func:`clearance` against people moving along ``motion``, over the motion's span.
 
-    The same uniform samples (step ``<= dt``, both ends), plus every boundary of the people's
-    pieces; the people's positions are exact (piecewise linear) at every sample. With a single
-    piece (the blind crowd) the samples and the arithmetic are those of :func:`clearance`.
+    Exact to ``tol`` [m] on the piecewise-linear motion (every boundary of the people's pieces is a
+    cut of the search, so that on each bracket both the CoM and the people move smoothly). The
+    samples it starts from, and its value with ``tol=None``: the uniform samples (step ``<= dt``,
+    both ends) plus every piece boundary, with the people's positions exact at every sample; with a
+    single piece (the blind crowd) the samples and the arithmetic are those of :func:`clearance`.
     """
-    trajectory = _check_trajectory("clearance_motion", trajectory)
+    trajectory, robot_radius, dt, tol = _clearance_common("clearance_motion", trajectory, robot_radius, dt, tol)
     if not isinstance(motion, PeopleMotion):
         raise ConfigError(f"clearance_motion: motion must be a PeopleMotion, got {type(motion).__name__}")
-    robot_radius = check_nonnegative("clearance robot_radius", robot_radius)
-    dt = check_positive("clearance dt", dt)
     a, b = _window("clearance_motion", trajectory, motion.start, motion.end)
     if len(motion) == 0:
         return math.inf
-    count = max(1, math.ceil((b - a) / dt - 1e-9))
-    t = np.linspace(a, b, count + 1)
+    t = _sample_times(a, b, dt)
     if motion.pieces > 1:
         t = np.union1d(t, motion.times[1:-1])
-    c = trajectory.position(t)
-    people = motion.positions_at(t)
-    distance = np.linalg.norm(people - c[:, None, :], axis=2)
-    return float(np.min(distance) - robot_radius - motion.radius)
+    pieces = _LinearPieces(motion.times, motion.t_ref, motion.origins, motion.velocities)
+    distance = _min_distance(trajectory, pieces, t, tol)
+    return float(distance - robot_radius - motion.radius)
