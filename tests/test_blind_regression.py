@@ -30,6 +30,9 @@ ROWS = [
 # for bit (tests/test_env.py's hand-written loop, and docs/world.md). A behavioural change moves
 # these values by far more (a contact time by the 1e-6 s search tolerance at least).
 RTOL, ATOL = 1e-8, 1e-9
+# results/fine's min_distance was written with the clearance sampled every 10 ms; the exact clearance
+# (ttd_gym.geometry, 1e-9 m) is never above it and lower by micrometres on re-run rows (docs/world.md).
+MIN_DISTANCE_DROP = 1e-4  # [m]
 
 
 @pytest.mark.skipif(not FINE.exists(), reason="results/fine is not in this checkout")
@@ -48,6 +51,9 @@ def test_committed_results_fine_rows_are_reproduced(policy, scenario):
         old = row[column]
         if column == "solver_retries" and math.isnan(old):
             assert value >= 0  # not recorded in results/fine (written before the column existed)
+            continue
+        if column == "min_distance":  # the exact clearance: never above the sampled one, by micrometres
+            assert old - MIN_DISTANCE_DROP <= value <= old + ATOL + RTOL * abs(old), (column, old, value)
             continue
         if isinstance(value, float) and not isinstance(value, bool):
             if math.isnan(old):

@@ -23,7 +23,14 @@ scanned in time order until they are shorter than ``tol`` (default 1e-6 s). The 
 * a contact anywhere inside an interval (between sampling instants) is found: nothing is sampled
   at a fixed step.
 
-:func:`clearance` is a sampled (not certified) minimum surface distance, for the metric only.
+:func:`clearance` / :func:`clearance_motion` (the metric) give the minimum surface distance in
+continuous time, exact to ``tol`` (default 1e-9 m): 10 ms samples (plus every LIPM interval and
+people piece boundary) cut the window into brackets; per bracket and person, a lower bound on the
+squared distance ``g`` from its end values and a bound on ``g''`` (closed form, as for the speed
+bound above) discards the pairs that cannot go below the best value found less ``tol``; a remaining
+pair whose ``g''`` is certified positive has its minimum at an end or at the root of ``g'``
+(safeguarded Newton); one whose curvature is undecided is split 8 ways and examined again. The value
+is attained (a distance at some instant) and never above the sampled minimum (``tol=None``).
 """
 
 from __future__ import annotations

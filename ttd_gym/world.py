@@ -80,7 +80,7 @@ class WorldStep:
     interval: LIPMTrajectory  # the robot's applied motion over the interval
     people: PeopleMotion  # the true people's motion over the interval
     contact: Contact | None  # the first contact in the interval, if any
-    clearance: float  # [m] sampled minimum surface distance over the interval
+    clearance: float  # [m] minimum surface distance over the interval (exact to 1e-9 m)
 
 
 @dataclass(frozen=True)
