@@ -92,6 +92,8 @@ def main() -> None:
     parser.add_argument("--crowd-model", default="blind")
     parser.add_argument("--repeat", type=int, default=3, help="timings per call (the best is kept)")
     parser.add_argument("--reference", default="main", help="git revision of the old function ('' to skip)")
+    parser.add_argument("--dense-check", type=int, default=0, metavar="N",
+                        help="also compare the first N calls with 1e-5 s dense sampling (boundaries included)")
     args = parser.parse_args()
     sys.path.insert(0, ROOT)
     from ttd_gym.geometry import clearance_motion
@@ -116,6 +118,17 @@ def main() -> None:
             continue
         diff = values[finite] - exact[finite]
         print(f"{name} minus exact [m]: min {np.min(diff):.3g}, median {np.median(diff):.3g}, max {np.max(diff):.3g}")
+    if args.dense_check:
+        gaps = []
+        for (interval, people, radius), value in zip(calls[: args.dense_check], exact):
+            t = np.union1d(np.arange(people.start, people.end, 1e-5), people.times)
+            t = t[t <= people.end]
+            d = np.linalg.norm(people.positions_at(t) - interval.position(t)[:, None, :], axis=2)
+            if d.size:
+                gaps.append(value - (float(np.min(d)) - radius - people.radius))
+        gaps = np.array(gaps)
+        print(f"exact minus dense (1e-5 s) over {gaps.size} calls [m]: min {np.min(gaps):.3g}, max {np.max(gaps):.3g}"
+              " (dense sampling is never below the truth)")
 
 
 if __name__ == "__main__":

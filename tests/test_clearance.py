@@ -167,13 +167,13 @@ def test_a_person_walking_alongside_the_robot(monkeypatch: pytest.MonkeyPatch) -
     traj2 = LIPMTrajectory(np.array([0.0, 0.1]), state2[None], u[None], OMEGA)
     side2 = Crowd.from_people([at2[0] + np.array([0.3, 1.0]) - at2[1] * t_star], [at2[1]], radius=R_PERSON)
     evaluations = []
-    original = geometry._Pairs.evaluate
+    original = geometry._PairGap.split
 
     def counting(self, *args):  # type: ignore[no-untyped-def]
-        evaluations.append(args[0].size)
+        evaluations.append(args)
         return original(self, *args)
 
-    monkeypatch.setattr(geometry._Pairs, "evaluate", counting)
+    monkeypatch.setattr(geometry._PairGap, "split", counting)
     for trajectory, crowd in ((traj, side), (traj2, side2)):
         motion = single_piece(crowd, 0.0, 0.1)
         exact = clearance_motion(trajectory, motion, R)

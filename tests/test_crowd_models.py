@@ -240,10 +240,14 @@ def test_contact_is_exact_on_piecewise_linear_motion_against_dense_sampling():
     assert t[inside[0]] - 1e-5 - 1e-6 <= contact.time <= t[inside[0]] + 1e-6
     z = motion.positions_at(contact.time)[0]
     assert np.linalg.norm(robot.position(np.array(contact.time)) - z) < 1.0
-    # clearance: the sampled minimum, never above the truth by more than (relative speed) dt / 2
+    # clearance: exact, never above the dense minimum and below it by at most what 1e-5 s sampling
+    # misses at a kink of the path ((relative speed) 1e-5 s / 2); the sampled metric (tol=None)
+    # above the dense minimum by at most (relative speed) dt / 2
     true_min = float(np.min(gaps))
-    sampled = clearance_motion(robot, motion, 0.5)
-    assert true_min - 1e-12 <= sampled <= true_min + 2.5 * 0.01 / 2
+    exact = clearance_motion(robot, motion, 0.5)
+    assert true_min - 2.5 * 1e-5 / 2 <= exact <= true_min + 1e-9
+    sampled = clearance_motion(robot, motion, 0.5, tol=None)
+    assert exact <= sampled and true_min - 1e-12 <= sampled <= true_min + 2.5 * 0.01 / 2
     np.testing.assert_allclose(motion.breakpoints()[1:-1], motion.positions_at(motion.times[1:-1]), atol=1e-15)
 
 

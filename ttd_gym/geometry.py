@@ -27,10 +27,11 @@ scanned in time order until they are shorter than ``tol`` (default 1e-6 s). The 
 continuous time, exact to ``tol`` (default 1e-9 m): 10 ms samples (plus every LIPM interval and
 people piece boundary) cut the window into brackets; per bracket and person, a lower bound on the
 squared distance ``g`` from its end values and a bound on ``g''`` (closed form, as for the speed
-bound above) discards the pairs that cannot go below the best value found less ``tol``; a remaining
-pair whose ``g''`` is certified positive has its minimum at an end or at the root of ``g'``
-(safeguarded Newton); one whose curvature is undecided is split 8 ways and examined again. The value
-is attained (a distance at some instant) and never above the sampled minimum (``tol=None``).
+bound above) discards the pairs that cannot go below the best value found less ``tol`` (after a
+vectorised Lipschitz screen, pair by pair in plain floats); a remaining pair whose ``g''`` is
+certified positive has its minimum at an end or at the root of ``g'`` (safeguarded Newton); one
+whose curvature is undecided is split 8 ways and examined again. The value is attained (a distance
+at some instant) and never above the sampled minimum (``tol=None``).
 """
 
 from __future__ import annotations
@@ -445,70 +446,115 @@ def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1]
 
 
-class _Pairs:
-    """(bracket, person) pairs still in question: ``g = ||d||^2`` with ``d = c - z_j`` on brackets
-    ``[ta, tb]`` inside one LIPM interval ``k`` and one people piece ``p``."""
+class _PairGap:
+    """``g(t) = ||d(t)||^2``, ``d = c - z_j``, for one person on one LIPM interval and one people
+    piece, in plain floats (the refinement handles a few pairs: a NumPy operation on one element
+    costs as much as a whole evaluation in floats). The arithmetic is that of :func:`_propagate_many`."""
 
-    def __init__(self, trajectory: LIPMTrajectory, people: _LinearPieces) -> None:
-        self.omega = float(trajectory.omega)
-        self.times = np.asarray(trajectory.times, dtype=np.float64)
-        self.states = np.asarray(trajectory.states, dtype=np.float64)
-        self.u = np.asarray(trajectory.cop_velocities, dtype=np.float64)
-        self.people = people
+    __slots__ = ("w", "start", "c", "u", "o", "v", "ref")
 
-    def evaluate(
-        self, t: np.ndarray, k: np.ndarray, p: np.ndarray, j: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """CoM states (n, 3, 2), ``d`` (n, 2), ``w = d_dot`` (n, 2) and ``g`` (n,) at times ``t`` on
-        LIPM interval ``k`` and people piece ``p`` for person ``j`` (all (n,))."""
-        state = _propagate_many(self.states[k], self.u[k], t - self.times[k], self.omega)
-        velocity = self.people.velocities[p, j]
-        z = self.people.origins[p, j] + velocity * (t - self.people.t_ref[p])[:, None]
-        d = state[:, 0] - z
-        w = state[:, 1] - velocity
-        return state, d, w, _dot(d, d)
+    def __init__(self, trajectory: LIPMTrajectory, people: _LinearPieces, k: int, p: int, j: int) -> None:
+        self.w = float(trajectory.omega)
+        self.start = float(trajectory.times[k])
+        self.c = np.asarray(trajectory.states[k], dtype=np.float64).reshape(-1).tolist()  # cx cy vx vy ax ay
+        self.u = np.asarray(trajectory.cop_velocities[k], dtype=np.float64).tolist()
+        self.o = people.origins[p, j].tolist()
+        self.v = people.velocities[p, j].tolist()
+        self.ref = float(people.t_ref[p])
 
-    def bounds(
-        self,
-        dt: np.ndarray,
-        u: np.ndarray,
-        state_a: np.ndarray,
-        d_a: np.ndarray,
-        w_a: np.ndarray,
-        g_a: np.ndarray,
-        g_b: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(lower bound on g, lower bound on g'', upper bound on g'')`` over each bracket.
+    def at(self, t: float) -> tuple[float, ...]:
+        """``(g, dx, dy, wx, wy, c_dot x, c_dot y, c_ddot x, c_ddot y)`` at ``t`` (``w = d_dot``)."""
+        w = self.w
+        cx, cy, vx, vy, ax, ay = self.c
+        ux, uy = self.u
+        tau = t - self.start
+        ch, sh = math.cosh(w * tau), math.sinh(w * tau)
+        f1, f2, f3 = sh / w, (ch - 1.0) / w**2, tau - sh / w
+        s = t - self.ref
+        dx = cx + vx * f1 + ax * f2 + ux * f3 - (self.o[0] + self.v[0] * s)
+        dy = cy + vy * f1 + ay * f2 + uy * f3 - (self.o[1] + self.v[1] * s)
+        cvx, cvy = vx * ch + ax * f1 + ux * (1.0 - ch), vy * ch + ay * f1 + uy * (1.0 - ch)
+        cax, cay = (vx - ux) * w * sh + ax * ch, (vy - uy) * w * sh + ay * ch
+        return dx * dx + dy * dy, dx, dy, cvx - self.v[0], cvy - self.v[1], cvx, cvy, cax, cay
 
-        Brackets (shape B) of length ``dt`` whose CoP velocity is ``u`` (B + (2,)) and whose start
-        state is ``state_a`` (B + (3, 2)); ``d_a``, ``w_a``, ``g_a``, ``g_b`` broadcast against them
-        (e.g. (n, Z, 2) against (n, 1, 2)). ``g'' = 2 (||w||^2 + d . c_ddot)``, and from ``a``:
-        ``c_dot(a+s) - c_dot(a) = (c_dot(a) - p_dot)(cosh ws - 1) + c_ddot(a) sinh(ws) / w`` and
-        ``c_ddot(a+s) - c_ddot(a) = (c_dot(a) - p_dot) w sinh(ws) + c_ddot(a)(cosh ws - 1)``, both
-        bounded in norm by their value at ``s = dt`` (the people's velocity is constant). With
+    def bounds(self, dt: float, ea: tuple[float, ...], g_b: float) -> tuple[float, float, float]:
+        """``(lower bound on g, lower bound on g'', upper bound on g'')`` over ``[a, a + dt]`` from
+        ``ea = at(a)`` and ``g_b = g(a + dt)``.
+
+        ``g'' = 2 (||w||^2 + d . c_ddot)``; from ``a``, ``c_dot(a+s) - c_dot(a) = (c_dot(a) -
+        p_dot)(cosh ws - 1) + c_ddot(a) sinh(ws) / w`` and ``c_ddot(a+s) - c_ddot(a) = (c_dot(a) -
+        p_dot) w sinh(ws) + c_ddot(a)(cosh ws - 1)``, both bounded in norm by their value at
+        ``s = dt`` (the person's velocity is constant), and ``||d(t) - d(a)|| <= V dt``. With
         ``g'' <= M``: ``g >= chord - M s (dt - s) / 2``, minimised over ``s`` in closed form.
         """
-        w = self.omega
-        ch1 = np.cosh(w * dt) - 1.0
-        sh = np.sinh(w * dt)
-        lag = _norm(state_a[..., 1, :] - u)  # ||c_dot(a) - p_dot||
-        acc = _norm(state_a[..., 2, :])  # ||c_ddot(a)||
+        g_a, dx, dy, wx, wy, cvx, cvy, cax, cay = ea
+        w = self.w
+        ch1, sh = math.cosh(w * dt) - 1.0, math.sinh(w * dt)
+        lag = math.hypot(cvx - self.u[0], cvy - self.u[1])  # ||c_dot(a) - p_dot||
+        acc = math.hypot(cax, cay)  # ||c_ddot(a)||
         dv = lag * ch1 + acc * sh / w  # >= ||w(t) - w(a)||
         da = lag * w * sh + acc * ch1  # >= ||c_ddot(t) - c_ddot(a)||
-        speed = _norm(w_a)
-        v_hi = speed + dv
-        v_lo = np.maximum(speed - dv, 0.0)
-        q = _dot(d_a, state_a[..., 2, :])  # d(a) . c_ddot(a)
+        speed = math.hypot(wx, wy)
+        v_hi, v_lo = speed + dv, max(speed - dv, 0.0)
+        q = dx * cax + dy * cay  # d(a) . c_ddot(a)
         # |d . c_ddot - d(a) . c_ddot(a)| <= ||d - d(a)|| ||c_ddot|| + ||d(a)|| ||c_ddot - c_ddot(a)||
-        var = v_hi * dt * (acc + da) + np.sqrt(g_a) * da
-        m_lo = 2.0 * (v_lo * v_lo + q - var)
-        m_hi = 2.0 * (v_hi * v_hi + q + var)
-        m = np.maximum(m_hi, 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.minimum(np.maximum(0.5 * dt - (g_b - g_a) / (m * dt), 0.0), dt)
-            lower = g_a + (g_b - g_a) * (s / dt) - 0.5 * m * s * (dt - s)
-        lower = np.where((m > 0.0) & (dt > 0.0), lower, np.minimum(g_a, g_b))
-        return lower, m_lo, m_hi
+        var = v_hi * dt * (acc + da) + math.sqrt(g_a) * da
+        m_lo, m_hi = 2.0 * (v_lo * v_lo + q - var), 2.0 * (v_hi * v_hi + q + var)
+        if m_hi <= 0.0 or dt <= 0.0:
+            return min(g_a, g_b), m_lo, m_hi
+        s = min(max(0.5 * dt - (g_b - g_a) / (m_hi * dt), 0.0), dt)
+        return g_a + (g_b - g_a) * (s / dt) - 0.5 * m_hi * s * (dt - s), m_lo, m_hi
+
+    def split(self, a: float, b: float) -> list[tuple[float, tuple[float, ...]]]:
+        """``(t, at(t))`` at the ``_CLEARANCE_SPLIT - 1`` inner cuts of ``[a, b]``."""
+        step = (b - a) / _CLEARANCE_SPLIT
+        return [(a + i * step, self.at(a + i * step)) for i in range(1, _CLEARANCE_SPLIT)]
+
+    def newton(self, a: float, b: float, t: float) -> float:
+        """Smallest ``g`` met by safeguarded Newton on ``g'`` from ``t`` in a convex bracket
+        ``[a, b]`` with ``g'(a) < 0 < g'(b)`` (bisection whenever a step leaves the bracket)."""
+        resolution = max(_NEWTON_TIME_TOL, 4.0 * math.ulp(max(abs(a), abs(b))))
+        best = math.inf
+        for _ in range(_NEWTON_ITERATIONS):
+            g, dx, dy, wx, wy, _, _, cax, cay = self.at(t)
+            best = min(best, g)
+            slope = dx * wx + dy * wy  # g' / 2
+            curve = wx * wx + wy * wy + dx * cax + dy * cay  # g'' / 2
+            if slope < 0.0:
+                a = t
+            elif slope > 0.0:
+                b = t
+            else:
+                break
+            step = t - slope / curve if curve > 0.0 else math.nan
+            if (curve > 0.0 and abs(step - t) <= resolution) or b - a <= resolution:
+                break
+            t = step if a < step < b else 0.5 * (a + b)
+        return best
+
+
+def _refine(gap: _PairGap, a: float, b: float, best: float, tol: float) -> float:
+    """The smallest distance on ``[a, b]`` for one pair, given the best so far (see
+    :func:`_min_distance`)."""
+    stack = [(a, gap.at(a), b, gap.at(b))]
+    while stack:
+        a, ea, b, eb = stack.pop()
+        best = min(best, math.sqrt(min(ea[0], eb[0])))
+        target = max(best - tol, 0.0)
+        lower, m_lo, m_hi = gap.bounds(b - a, ea, eb[0])
+        if m_hi <= 0.0 or lower >= target * target:
+            continue  # concave (minimum at an end) or nothing below best - tol
+        slope_a, slope_b = ea[1] * ea[3] + ea[2] * ea[4], eb[1] * eb[3] + eb[2] * eb[4]
+        if m_lo > 0.0:  # convex: the minimum is at an end or at the root of g'
+            if slope_a < 0.0 < slope_b:
+                guess = a + (b - a) * (slope_a / (slope_a - slope_b))  # secant on g'
+                best = min(best, math.sqrt(gap.newton(a, b, min(max(guess, a), b))))
+            continue
+        if b - a <= _MIN_BRACKET:
+            continue
+        cuts = [(a, ea)] + gap.split(a, b) + [(b, eb)]
+        stack.extend((ta, fa, tb, fb) for (ta, fa), (tb, fb) in zip(cuts[:-1], cuts[1:]))
+    return best
 
 
 def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarray, tol: float | None) -> float:
@@ -517,13 +563,15 @@ def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarr
     ``t`` (sorted, both ends of the window, every interior people boundary): with ``tol=None`` the
     minimum over these samples; otherwise over the whole window ``[t[0], t[-1]]`` to ``tol`` [m],
     never above the sampled value. The samples (and every interior LIPM interval boundary) cut the
-    window into brackets on which the CoM and each person move smoothly. For each (bracket, person)
-    with ``g = ||c - z_j||^2``: the pair is discarded when :meth:`_Pairs.bounds`'s lower bound
-    ``>= (best - tol)^2`` (``best``: the smallest distance attained so far) or when ``g''`` is
-    certified ``<= 0`` (concave: the minimum is at an end, already attained); certified ``g'' > 0``
-    (convex) puts the minimum at an end or at the root of ``g'``, found by safeguarded Newton;
-    otherwise the bracket is split and its pieces are examined again (down to ``_MIN_BRACKET``, where
-    the bound leaves at most ``M _MIN_BRACKET^2 / 8`` unresolved).
+    window into brackets on which the CoM and each person move smoothly. A Lipschitz screen over
+    every (bracket, person) keeps the pairs that could come below ``best - tol`` (``best``: the
+    smallest distance attained so far, at first the sampled minimum); each is refined by
+    :func:`_refine` with ``g = ||c - z_j||^2``: discarded when :meth:`_PairGap.bounds`'s lower
+    bound is ``>= (best - tol)^2`` or when ``g''`` is certified ``<= 0`` (concave: the minimum is
+    at an end, already attained); certified ``g'' > 0`` (convex) puts the minimum at an end or at
+    the root of ``g'``, found by safeguarded Newton; otherwise the bracket is split and its pieces
+    are examined again (down to ``_MIN_BRACKET``, where the bound leaves at most
+    ``M _MIN_BRACKET^2 / 8`` unresolved).
     """
     c_states = trajectory.state(t)
     diff = people.positions_at(t) - c_states[:, None, 0, :]
@@ -536,113 +584,32 @@ def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarr
     if inner.size and not np.all(np.isin(inner, t)):  # cut at the LIPM boundaries too
         t = np.union1d(t, inner)
         c_states = trajectory.state(t)
-        diff = people.positions_at(t) - c_states[:, None, 0, :]
-        distance = np.linalg.norm(diff, axis=2)
-    pairs = _Pairs(trajectory, people)
+        distance = np.linalg.norm(people.positions_at(t) - c_states[:, None, 0, :], axis=2)
     ta, tb = t[:-1], t[1:]
     mid = 0.5 * (ta + tb)  # strictly inside the window, so inside both the trajectory and the motion
-    k = np.searchsorted(pairs.times, mid, side="right") - 1
+    k = np.searchsorted(trajectory.times, mid, side="right") - 1
     p = np.searchsorted(people.times, mid, side="right") - 1
     best = sampled
     target = max(best - tol, 0.0)
-    # a first, Lipschitz screen: ||d|| changes at most (CoM speed bound + person's speed) per second
+    # the Lipschitz screen: ||d|| changes at most (CoM speed bound + person's speed) per second
+    omega = float(trajectory.omega)
     dt = tb - ta
-    lag = _norm(c_states[:-1, 1] - pairs.u[k])
-    com_speed = _norm(c_states[:-1, 1]) + lag * (np.cosh(pairs.omega * dt) - 1.0) + _norm(
-        c_states[:-1, 2]) * np.sinh(pairs.omega * dt) / pairs.omega
+    lag = _norm(c_states[:-1, 1] - trajectory.cop_velocities[k])
+    com_speed = _norm(c_states[:-1, 1]) + lag * (np.cosh(omega * dt) - 1.0) + _norm(
+        c_states[:-1, 2]) * np.sinh(omega * dt) / omega
     people_speed = np.max(_norm(people.velocities), axis=1)  # (m,) fastest person on each piece
-    rate = (com_speed + people_speed[p]) * dt
-    i, j = np.nonzero(distance[:-1] + distance[1:] - rate[:, None] < 2.0 * target)
+    screen = 0.5 * (distance[:-1] + distance[1:] - ((com_speed + people_speed[p]) * dt)[:, None])
+    i, j = np.nonzero(screen < target)
     if i.size == 0:
         return best
-    # the pairs in question, flattened, with the bracket's own smooth functions at both ends:
-    # d = c - z (continuous), w = c_dot - z_dot with the bracket's people piece
-    ta_, tb_, kk, pp, jj = ta[i], tb[i], k[i], p[i], j
-    st_a = c_states[:-1][i]
-    velocity = people.velocities[pp, jj]
-    da_, db_ = -diff[:-1][i, j], -diff[1:][i, j]
-    wa_ = st_a[:, 1] - velocity
-    wb_ = c_states[1:, 1][i] - velocity
-    ga_, gb_ = distance[:-1][i, j] ** 2, distance[1:][i, j] ** 2
-    lower, lo_, hi_ = pairs.bounds(tb_ - ta_, pairs.u[kk], st_a, da_, wa_, ga_, gb_)
-    keep = (lower < target * target) & (hi_ > 0.0)  # concave pairs have their minimum at an end
-    if not np.any(keep):
-        return best
-    ta_, tb_, kk, pp, jj, st_a = ta_[keep], tb_[keep], kk[keep], pp[keep], jj[keep], st_a[keep]
-    da_, db_, wa_, wb_, ga_, gb_ = da_[keep], db_[keep], wa_[keep], wb_[keep], ga_[keep], gb_[keep]
-    lo_, hi_ = lo_[keep], hi_[keep]
-    while True:
-        convex = lo_ > 0.0
-        inside = convex & (_dot(da_, wa_) < 0.0) & (_dot(db_, wb_) > 0.0)  # else the minimum is at an end
-        if np.any(inside):
-            best = min(best, _newton_minimum(pairs, ta_[inside], tb_[inside], kk[inside], pp[inside], jj[inside]))
-        split = ~convex & (tb_ - ta_ > _MIN_BRACKET)
-        if not np.any(split):
-            return best
-        # split the undecided brackets into _CLEARANCE_SPLIT pieces and evaluate the new cuts
-        m = int(np.count_nonzero(split))
-        lo, hi = ta_[split], tb_[split]
-        cuts = lo[:, None] + (hi - lo)[:, None] * (np.arange(_CLEARANCE_SPLIT + 1) / _CLEARANCE_SPLIT)
-        cuts[:, -1] = hi
-        kk, pp, jj = (np.repeat(x[split], _CLEARANCE_SPLIT) for x in (kk, pp, jj))
-        inner_k, inner_p, inner_j = (x.reshape(m, _CLEARANCE_SPLIT)[:, 1:].reshape(-1) for x in (kk, pp, jj))
-        s_new, d_new, w_new, g_new = pairs.evaluate(cuts[:, 1:-1].reshape(-1), inner_k, inner_p, inner_j)
-        best = min(best, math.sqrt(float(np.min(g_new))))
-
-        def chain(at_a: np.ndarray, new: np.ndarray, at_b: np.ndarray | None) -> np.ndarray:
-            parts = [at_a[:, None], new.reshape((m, _CLEARANCE_SPLIT - 1) + new.shape[1:])]
-            return np.concatenate(parts + ([] if at_b is None else [at_b[:, None]]), axis=1)
-
-        st_a = chain(st_a[split], s_new, None).reshape(-1, 3, 2)
-        d_all = chain(da_[split], d_new, db_[split])
-        w_all = chain(wa_[split], w_new, wb_[split])
-        g_all = chain(ga_[split], g_new, gb_[split])
-        ta_, tb_ = cuts[:, :-1].reshape(-1), cuts[:, 1:].reshape(-1)
-        da_, db_ = d_all[:, :-1].reshape(-1, 2), d_all[:, 1:].reshape(-1, 2)
-        wa_, wb_ = w_all[:, :-1].reshape(-1, 2), w_all[:, 1:].reshape(-1, 2)
-        ga_, gb_ = g_all[:, :-1].reshape(-1), g_all[:, 1:].reshape(-1)
-        lower, lo_, hi_ = pairs.bounds(tb_ - ta_, pairs.u[kk], st_a, da_, wa_, ga_, gb_)
-        target = max(best - tol, 0.0)
-        keep = (lower < target * target) & (hi_ > 0.0)
-        if not np.any(keep):
-            return best
-        ta_, tb_, kk, pp, jj, st_a = ta_[keep], tb_[keep], kk[keep], pp[keep], jj[keep], st_a[keep]
-        da_, db_, wa_, wb_, ga_, gb_ = da_[keep], db_[keep], wa_[keep], wb_[keep], ga_[keep], gb_[keep]
-        lo_, hi_ = lo_[keep], hi_[keep]
-
-
-def _newton_minimum(
-    pairs: _Pairs, lo: np.ndarray, hi: np.ndarray, k: np.ndarray, p: np.ndarray, j: np.ndarray
-) -> float:
-    """Smallest distance attained at the roots of ``g'`` inside convex brackets with
-    ``g'(lo) < 0 < g'(hi)`` (safeguarded Newton on ``g'``, vectorised over the brackets)."""
-    lo, hi = lo.copy(), hi.copy()
-    w = pairs.omega
-    start, state, u = pairs.times[k], pairs.states[k], pairs.u[k]
-    c0, v0, a0 = state[:, 0], state[:, 1], state[:, 2]
-    velocity = pairs.people.velocities[p, j]
-    z0 = pairs.people.origins[p, j] - velocity * pairs.people.t_ref[p][:, None]  # z = z0 + velocity t
-    resolution = max(_NEWTON_TIME_TOL, 4.0 * math.ulp(float(np.max(np.abs(hi)))))
-    t = 0.5 * (lo + hi)
-    best = math.inf
-    for _ in range(_NEWTON_ITERATIONS):
-        tau = (t - start)[:, None]
-        ch, sh = np.cosh(w * tau), np.sinh(w * tau)
-        d = c0 + v0 * sh / w + a0 * (ch - 1.0) / w**2 + u * (tau - sh / w) - (z0 + velocity * t[:, None])
-        rel = v0 * ch + a0 * sh / w + u * (1.0 - ch) - velocity
-        acc = (v0 - u) * w * sh + a0 * ch
-        best = min(best, float(np.min(_dot(d, d))))
-        slope = _dot(d, rel)  # g' / 2
-        curve = _dot(rel, rel) + _dot(d, acc)  # g'' / 2
-        below = slope < 0.0
-        lo = np.where(below, t, lo)
-        hi = np.where(below, hi, t)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = t - slope / curve
-        if np.all(((curve > 0.0) & (np.abs(step - t) <= resolution)) | (slope == 0.0) | (hi - lo <= resolution)):
-            break
-        t = np.where((curve > 0.0) & (step > lo) & (step < hi), step, 0.5 * (lo + hi))
-    return math.sqrt(best)
+    order = np.argsort(screen[i, j], kind="stable")  # the most promising first: best drops soonest
+    for n in order.tolist():
+        bracket, person = int(i[n]), int(j[n])
+        if screen[bracket, person] >= best - tol:
+            continue
+        gap = _PairGap(trajectory, people, int(k[bracket]), int(p[bracket]), person)
+        best = _refine(gap, float(ta[bracket]), float(tb[bracket]), best, tol)
+    return best
 
 
 def _clearance_common(
@@ -673,8 +640,9 @@ def clearance(
     """Smallest surface-to-surface distance [m] between the robot disc and any true person.
 
     ``||c(t) - z(t)|| - robot_radius - R_person`` minimised over ``[t_start, t_end]`` in continuous
-    time, exact to ``tol`` [m] (default 1e-9): the value is attained at some instant (so it is not
-    below the true minimum beyond float rounding) and at most ``tol`` above it. The search starts
+    time, exact to ``tol`` [m] (default 1e-9): the value is attained at some instant (or is its limit
+    at an interval boundary, for a trajectory whose intervals do not chain continuously), so it is
+    not below the true minimum beyond float rounding, and it is at most ``tol`` above it. The search starts
     from uniform samples at a step ``<= dt`` [s] (both ends included) and refines every bracket
     between samples that could hold a smaller value (see :func:`_min_distance`); the result is never
     above the sampled minimum. ``tol=None`` returns that sampled minimum (the metric before it was
