@@ -250,3 +250,25 @@ def test_bad_inputs_are_named_errors() -> None:
         clearance_motion(traj, single_piece(crowd, 0.0, 0.1), R, dt=0.0)
     with pytest.raises(ConfigError, match="window"):
         clearance(traj, crowd, R, 0.0, 0.5)
+
+
+def test_each_bracket_uses_its_own_interval_up_to_a_discontinuity() -> None:
+    # intervals that do not chain: the robot stands at the origin on [0, 0.5) and at (3, 0) from
+    # 0.5; a person passes closest to the origin exactly at 0.5, so the infimum is the left limit
+    states = np.zeros((2, 3, 2))
+    states[1, 0] = [3.0, 0.0]
+    traj = LIPMTrajectory(np.array([0.0, 0.5, 1.0]), states, np.zeros((2, 2)), OMEGA)
+    crowd = Crowd.from_people([[-1.0, 1.0]], [[2.0, 0.0]], radius=R_PERSON)
+    exact = clearance(traj, crowd, R, 0.0, 1.0)
+    assert exact == pytest.approx(1.0 - R - R_PERSON, abs=DEFAULT_CLEARANCE_TOL)
+    assert clearance(traj, crowd, R, 0.0, 1.0, tol=None) == pytest.approx(math.hypot(0.02, 1.0) - R - R_PERSON)
+
+
+def test_a_window_ending_at_a_discontinuity() -> None:
+    # the same robot, the window [0, 0.5] ending where the next interval starts: the infimum is the
+    # left limit of the first interval (the sample at 0.5 belongs to the second)
+    states = np.zeros((2, 3, 2))
+    states[1, 0] = [3.0, 0.0]
+    traj = LIPMTrajectory(np.array([0.0, 0.5, 1.0]), states, np.zeros((2, 2)), OMEGA)
+    crowd = Crowd.from_people([[-1.0, 1.0]], [[2.0, 0.0]], radius=R_PERSON)
+    assert clearance(traj, crowd, R, 0.0, 0.5) == pytest.approx(1.0 - R - R_PERSON, abs=DEFAULT_CLEARANCE_TOL)

@@ -589,7 +589,23 @@ def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarr
     mid = 0.5 * (ta + tb)  # strictly inside the window, so inside both the trajectory and the motion
     k = np.searchsorted(trajectory.times, mid, side="right") - 1
     p = np.searchsorted(people.times, mid, side="right") - 1
-    best = sampled
+    # a sample belongs to the interval and piece that start there: at a boundary, the end of the
+    # bracket before it is evaluated again with that bracket's own (a trajectory or a motion need
+    # not be continuous there)
+    distance_b = distance[1:]
+    ends = np.nonzero((k[1:] != k[:-1]) | (p[1:] != p[:-1]))[0]  # brackets that end at a boundary
+    last_k = min(bisect.bisect_right(trajectory.times, float(tb[-1])) - 1, len(trajectory.states) - 1)
+    last_p = min(bisect.bisect_right(people.times, float(tb[-1])) - 1, people.t_ref.size - 1)
+    if last_k != k[-1] or last_p != p[-1]:  # the window ends where the next interval or piece starts
+        ends = np.append(ends, ta.size - 1)
+    if ends.size:
+        ke, pe, te = k[ends], p[ends], tb[ends]
+        own = _propagate_many(np.asarray(trajectory.states)[ke], np.asarray(trajectory.cop_velocities)[ke],
+                              te - trajectory.times[ke], float(trajectory.omega))[:, 0]
+        z_own = people.origins[pe] + people.velocities[pe] * (te - people.t_ref[pe])[:, None, None]
+        distance_b = distance_b.copy()
+        distance_b[ends] = np.minimum(distance_b[ends], _norm(z_own - own[:, None, :]))  # both attained (limits)
+    best = min(sampled, float(np.min(distance_b)))
     target = max(best - tol, 0.0)
     # the Lipschitz screen: ||d|| changes at most (CoM speed bound + person's speed) per second
     omega = float(trajectory.omega)
@@ -598,7 +614,7 @@ def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarr
     com_speed = _norm(c_states[:-1, 1]) + lag * (np.cosh(omega * dt) - 1.0) + _norm(
         c_states[:-1, 2]) * np.sinh(omega * dt) / omega
     people_speed = np.max(_norm(people.velocities), axis=1)  # (m,) fastest person on each piece
-    screen = 0.5 * (distance[:-1] + distance[1:] - ((com_speed + people_speed[p]) * dt)[:, None])
+    screen = 0.5 * (distance[:-1] + distance_b - ((com_speed + people_speed[p]) * dt)[:, None])
     i, j = np.nonzero(screen < target)
     if i.size == 0:
         return best
