@@ -120,7 +120,7 @@ def main() -> None:
         print(f"{name} minus exact [m]: min {np.min(diff):.3g}, median {np.median(diff):.3g}, max {np.max(diff):.3g}")
     if args.dense_check:
         gaps = []
-        for (interval, people, radius), value in zip(calls[: args.dense_check], exact):
+        for (interval, people, radius), value in zip(calls[: args.dense_check], exact[: args.dense_check], strict=True):
             t = np.union1d(np.arange(people.start, people.end, 1e-5), people.times)
             t = t[t <= people.end]
             d = np.linalg.norm(people.positions_at(t) - interval.position(t)[:, None, :], axis=2)

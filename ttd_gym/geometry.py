@@ -59,6 +59,7 @@ __all__ = [
     "first_entry",
     "clearance",
     "DEFAULT_TOL",
+    "DEFAULT_CLEARANCE_TOL",
 ]
 
 DEFAULT_TOL = 1e-6  # [s] length below which an uncertain piece is no longer split
@@ -441,15 +442,10 @@ class _LinearPieces:
         return self.origins[k] + self.velocities[k] * (t - self.t_ref[k])[..., None, None]
 
 
-def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Dot products over the last axis (of length 2)."""
-    return x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1]
-
-
 class _PairGap:
     """``g(t) = ||d(t)||^2``, ``d = c - z_j``, for one person on one LIPM interval and one people
     piece, in plain floats (the refinement handles a few pairs: a NumPy operation on one element
-    costs as much as a whole evaluation in floats). The arithmetic is that of :func:`_propagate_many`."""
+    costs as much as a whole evaluation in floats), with the closed forms of :func:`_propagate_many`."""
 
     __slots__ = ("w", "start", "c", "u", "o", "v", "ref")
 
@@ -553,7 +549,7 @@ def _refine(gap: _PairGap, a: float, b: float, best: float, tol: float) -> float
         if b - a <= _MIN_BRACKET:
             continue
         cuts = [(a, ea)] + gap.split(a, b) + [(b, eb)]
-        stack.extend((ta, fa, tb, fb) for (ta, fa), (tb, fb) in zip(cuts[:-1], cuts[1:]))
+        stack.extend((ta, fa, tb, fb) for (ta, fa), (tb, fb) in zip(cuts[:-1], cuts[1:], strict=True))
     return best
 
 
