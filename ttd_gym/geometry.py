@@ -23,7 +23,15 @@ scanned in time order until they are shorter than ``tol`` (default 1e-6 s). The 
 * a contact anywhere inside an interval (between sampling instants) is found: nothing is sampled
   at a fixed step.
 
-:func:`clearance` is a sampled (not certified) minimum surface distance, for the metric only.
+:func:`clearance` / :func:`clearance_motion` (the metric) give the minimum surface distance in
+continuous time, exact to ``tol`` (default 1e-9 m): 10 ms samples (plus every LIPM interval and
+people piece boundary) cut the window into brackets; per bracket and person, a lower bound on the
+squared distance ``g`` from its end values and a bound on ``g''`` (closed form, as for the speed
+bound above) discards the pairs that cannot go below the best value found less ``tol`` (after a
+vectorised Lipschitz screen, pair by pair in plain floats); a remaining pair whose ``g''`` is
+certified positive has its minimum at an end or at the root of ``g'`` (safeguarded Newton); one
+whose curvature is undecided is split 8 ways and examined again. The value is attained (a distance
+at some instant) and never above the sampled minimum (``tol=None``).
 """
 
 from __future__ import annotations
@@ -51,6 +59,7 @@ __all__ = [
     "first_entry",
     "clearance",
     "DEFAULT_TOL",
+    "DEFAULT_CLEARANCE_TOL",
 ]
 
 DEFAULT_TOL = 1e-6  # [s] length below which an uncertain piece is no longer split
@@ -403,6 +412,234 @@ def _first_contact_pieces(
     return None
 
 
+# --- clearance: the exact minimum surface distance ------------------------------------------------
+
+DEFAULT_CLEARANCE_TOL = 1e-9  # [m] the exact clearance is at most this above the true minimum
+_CLEARANCE_SPLIT = 8  # sub-brackets per split of a bracket whose curvature is undecided
+_MIN_BRACKET = 1e-9  # [s] an undecided bracket shorter than this is no longer split
+_NEWTON_ITERATIONS = 60  # safeguarded Newton steps at most (each converges or halves the bracket)
+_NEWTON_TIME_TOL = 1e-12  # [s] a Newton step this short ends the root search
+
+
+@dataclass(frozen=True)
+class _LinearPieces:
+    """People on linear pieces: on ``[times[m], times[m + 1]]`` person ``j`` is at
+    ``origins[m, j] + velocities[m, j] (t - t_ref[m])`` (a :class:`PeopleMotion`, or a crowd as one
+    piece referred to ``t = 0``, which is the crowd's own arithmetic)."""
+
+    times: np.ndarray  # (m + 1,)
+    t_ref: np.ndarray  # (m,)
+    origins: np.ndarray  # (m, Z, 2)
+    velocities: np.ndarray  # (m, Z, 2)
+
+    def piece(self, t: np.ndarray) -> np.ndarray:
+        """Piece index of each time (the piece that starts at a boundary wins)."""
+        return np.minimum(np.maximum(np.searchsorted(self.times, t, side="right") - 1, 0), self.t_ref.size - 1)
+
+    def positions_at(self, t: np.ndarray) -> np.ndarray:
+        """Centres ``t.shape + (Z, 2)`` (the arithmetic of :meth:`PeopleMotion.positions_at`)."""
+        k = self.piece(t)
+        return self.origins[k] + self.velocities[k] * (t - self.t_ref[k])[..., None, None]
+
+
+class _PairGap:
+    """``g(t) = ||d(t)||^2``, ``d = c - z_j``, for one person on one LIPM interval and one people
+    piece, in plain floats (the refinement handles a few pairs: a NumPy operation on one element
+    costs as much as a whole evaluation in floats), with the closed forms of :func:`_propagate_many`."""
+
+    __slots__ = ("w", "start", "c", "u", "o", "v", "ref")
+
+    def __init__(self, trajectory: LIPMTrajectory, people: _LinearPieces, k: int, p: int, j: int) -> None:
+        self.w = float(trajectory.omega)
+        self.start = float(trajectory.times[k])
+        self.c = np.asarray(trajectory.states[k], dtype=np.float64).reshape(-1).tolist()  # cx cy vx vy ax ay
+        self.u = np.asarray(trajectory.cop_velocities[k], dtype=np.float64).tolist()
+        self.o = people.origins[p, j].tolist()
+        self.v = people.velocities[p, j].tolist()
+        self.ref = float(people.t_ref[p])
+
+    def at(self, t: float) -> tuple[float, ...]:
+        """``(g, dx, dy, wx, wy, c_dot x, c_dot y, c_ddot x, c_ddot y)`` at ``t`` (``w = d_dot``)."""
+        w = self.w
+        cx, cy, vx, vy, ax, ay = self.c
+        ux, uy = self.u
+        tau = t - self.start
+        ch, sh = math.cosh(w * tau), math.sinh(w * tau)
+        f1, f2, f3 = sh / w, (ch - 1.0) / w**2, tau - sh / w
+        s = t - self.ref
+        dx = cx + vx * f1 + ax * f2 + ux * f3 - (self.o[0] + self.v[0] * s)
+        dy = cy + vy * f1 + ay * f2 + uy * f3 - (self.o[1] + self.v[1] * s)
+        cvx, cvy = vx * ch + ax * f1 + ux * (1.0 - ch), vy * ch + ay * f1 + uy * (1.0 - ch)
+        cax, cay = (vx - ux) * w * sh + ax * ch, (vy - uy) * w * sh + ay * ch
+        return dx * dx + dy * dy, dx, dy, cvx - self.v[0], cvy - self.v[1], cvx, cvy, cax, cay
+
+    def bounds(self, dt: float, ea: tuple[float, ...], g_b: float) -> tuple[float, float, float]:
+        """``(lower bound on g, lower bound on g'', upper bound on g'')`` over ``[a, a + dt]`` from
+        ``ea = at(a)`` and ``g_b = g(a + dt)``.
+
+        ``g'' = 2 (||w||^2 + d . c_ddot)``; from ``a``, ``c_dot(a+s) - c_dot(a) = (c_dot(a) -
+        p_dot)(cosh ws - 1) + c_ddot(a) sinh(ws) / w`` and ``c_ddot(a+s) - c_ddot(a) = (c_dot(a) -
+        p_dot) w sinh(ws) + c_ddot(a)(cosh ws - 1)``, both bounded in norm by their value at
+        ``s = dt`` (the person's velocity is constant), and ``||d(t) - d(a)|| <= V dt``. With
+        ``g'' <= M``: ``g >= chord - M s (dt - s) / 2``, minimised over ``s`` in closed form.
+        """
+        g_a, dx, dy, wx, wy, cvx, cvy, cax, cay = ea
+        w = self.w
+        ch1, sh = math.cosh(w * dt) - 1.0, math.sinh(w * dt)
+        lag = math.hypot(cvx - self.u[0], cvy - self.u[1])  # ||c_dot(a) - p_dot||
+        acc = math.hypot(cax, cay)  # ||c_ddot(a)||
+        dv = lag * ch1 + acc * sh / w  # >= ||w(t) - w(a)||
+        da = lag * w * sh + acc * ch1  # >= ||c_ddot(t) - c_ddot(a)||
+        speed = math.hypot(wx, wy)
+        v_hi, v_lo = speed + dv, max(speed - dv, 0.0)
+        q = dx * cax + dy * cay  # d(a) . c_ddot(a)
+        # |d . c_ddot - d(a) . c_ddot(a)| <= ||d - d(a)|| ||c_ddot|| + ||d(a)|| ||c_ddot - c_ddot(a)||
+        var = v_hi * dt * (acc + da) + math.sqrt(g_a) * da
+        m_lo, m_hi = 2.0 * (v_lo * v_lo + q - var), 2.0 * (v_hi * v_hi + q + var)
+        if m_hi <= 0.0 or dt <= 0.0:
+            return min(g_a, g_b), m_lo, m_hi
+        s = min(max(0.5 * dt - (g_b - g_a) / (m_hi * dt), 0.0), dt)
+        return g_a + (g_b - g_a) * (s / dt) - 0.5 * m_hi * s * (dt - s), m_lo, m_hi
+
+    def split(self, a: float, b: float) -> list[tuple[float, tuple[float, ...]]]:
+        """``(t, at(t))`` at the ``_CLEARANCE_SPLIT - 1`` inner cuts of ``[a, b]``."""
+        step = (b - a) / _CLEARANCE_SPLIT
+        return [(a + i * step, self.at(a + i * step)) for i in range(1, _CLEARANCE_SPLIT)]
+
+    def newton(self, a: float, b: float, t: float) -> float:
+        """Smallest ``g`` met by safeguarded Newton on ``g'`` from ``t`` in a convex bracket
+        ``[a, b]`` with ``g'(a) < 0 < g'(b)`` (bisection whenever a step leaves the bracket)."""
+        resolution = max(_NEWTON_TIME_TOL, 4.0 * math.ulp(max(abs(a), abs(b))))
+        best = math.inf
+        for _ in range(_NEWTON_ITERATIONS):
+            g, dx, dy, wx, wy, _, _, cax, cay = self.at(t)
+            best = min(best, g)
+            slope = dx * wx + dy * wy  # g' / 2
+            curve = wx * wx + wy * wy + dx * cax + dy * cay  # g'' / 2
+            if slope < 0.0:
+                a = t
+            elif slope > 0.0:
+                b = t
+            else:
+                break
+            step = t - slope / curve if curve > 0.0 else math.nan
+            if (curve > 0.0 and abs(step - t) <= resolution) or b - a <= resolution:
+                break
+            t = step if a < step < b else 0.5 * (a + b)
+        return best
+
+
+def _refine(gap: _PairGap, a: float, b: float, best: float, tol: float) -> float:
+    """The smallest distance on ``[a, b]`` for one pair, given the best so far (see
+    :func:`_min_distance`)."""
+    stack = [(a, gap.at(a), b, gap.at(b))]
+    while stack:
+        a, ea, b, eb = stack.pop()
+        best = min(best, math.sqrt(min(ea[0], eb[0])))
+        target = max(best - tol, 0.0)
+        lower, m_lo, m_hi = gap.bounds(b - a, ea, eb[0])
+        if m_hi <= 0.0 or lower >= target * target:
+            continue  # concave (minimum at an end) or nothing below best - tol
+        slope_a, slope_b = ea[1] * ea[3] + ea[2] * ea[4], eb[1] * eb[3] + eb[2] * eb[4]
+        if m_lo > 0.0:  # convex: the minimum is at an end or at the root of g'
+            if slope_a < 0.0 < slope_b:
+                guess = a + (b - a) * (slope_a / (slope_a - slope_b))  # secant on g'
+                best = min(best, math.sqrt(gap.newton(a, b, min(max(guess, a), b))))
+            continue
+        if b - a <= _MIN_BRACKET:
+            continue
+        cuts = [(a, ea)] + gap.split(a, b) + [(b, eb)]
+        stack.extend((ta, fa, tb, fb) for (ta, fa), (tb, fb) in zip(cuts[:-1], cuts[1:], strict=True))
+    return best
+
+
+def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarray, tol: float | None) -> float:
+    """The minimum centre-to-centre distance [m] between the CoM and the people.
+
+    ``t`` (sorted, both ends of the window, every interior people boundary): with ``tol=None`` the
+    minimum over these samples; otherwise over the whole window ``[t[0], t[-1]]`` to ``tol`` [m],
+    never above the sampled value. The samples (and every interior LIPM interval boundary) cut the
+    window into brackets on which the CoM and each person move smoothly. A Lipschitz screen over
+    every (bracket, person) keeps the pairs that could come below ``best - tol`` (``best``: the
+    smallest distance attained so far, at first the sampled minimum); each is refined by
+    :func:`_refine` with ``g = ||c - z_j||^2``: discarded when :meth:`_PairGap.bounds`'s lower
+    bound is ``>= (best - tol)^2`` or when ``g''`` is certified ``<= 0`` (concave: the minimum is
+    at an end, already attained); certified ``g'' > 0`` (convex) puts the minimum at an end or at
+    the root of ``g'``, found by safeguarded Newton; otherwise the bracket is split and its pieces
+    are examined again (down to ``_MIN_BRACKET``, where the bound leaves at most
+    ``M _MIN_BRACKET^2 / 8`` unresolved).
+    """
+    c_states = trajectory.state(t)
+    diff = people.positions_at(t) - c_states[:, None, 0, :]
+    distance = np.linalg.norm(diff, axis=2)
+    sampled = float(np.min(distance))
+    if tol is None or not t[-1] > t[0]:
+        return sampled
+    inner = trajectory.times[1:-1]
+    inner = inner[(inner > t[0]) & (inner < t[-1])]
+    if inner.size and not np.all(np.isin(inner, t)):  # cut at the LIPM boundaries too
+        t = np.union1d(t, inner)
+        c_states = trajectory.state(t)
+        distance = np.linalg.norm(people.positions_at(t) - c_states[:, None, 0, :], axis=2)
+    ta, tb = t[:-1], t[1:]
+    mid = 0.5 * (ta + tb)  # strictly inside the window, so inside both the trajectory and the motion
+    k = np.searchsorted(trajectory.times, mid, side="right") - 1
+    p = np.searchsorted(people.times, mid, side="right") - 1
+    # a sample belongs to the interval and piece that start there: at a boundary, the end of the
+    # bracket before it is evaluated again with that bracket's own (a trajectory or a motion need
+    # not be continuous there)
+    distance_b = distance[1:]
+    ends = np.nonzero((k[1:] != k[:-1]) | (p[1:] != p[:-1]))[0]  # brackets that end at a boundary
+    last_k = min(bisect.bisect_right(trajectory.times, float(tb[-1])) - 1, len(trajectory.states) - 1)
+    last_p = min(bisect.bisect_right(people.times, float(tb[-1])) - 1, people.t_ref.size - 1)
+    if last_k != k[-1] or last_p != p[-1]:  # the window ends where the next interval or piece starts
+        ends = np.append(ends, ta.size - 1)
+    if ends.size:
+        ke, pe, te = k[ends], p[ends], tb[ends]
+        own = _propagate_many(np.asarray(trajectory.states)[ke], np.asarray(trajectory.cop_velocities)[ke],
+                              te - trajectory.times[ke], float(trajectory.omega))[:, 0]
+        z_own = people.origins[pe] + people.velocities[pe] * (te - people.t_ref[pe])[:, None, None]
+        distance_b = distance_b.copy()
+        distance_b[ends] = np.minimum(distance_b[ends], _norm(z_own - own[:, None, :]))  # both attained (limits)
+    best = min(sampled, float(np.min(distance_b)))
+    target = max(best - tol, 0.0)
+    # the Lipschitz screen: ||d|| changes at most (CoM speed bound + person's speed) per second
+    omega = float(trajectory.omega)
+    dt = tb - ta
+    lag = _norm(c_states[:-1, 1] - trajectory.cop_velocities[k])
+    com_speed = _norm(c_states[:-1, 1]) + lag * (np.cosh(omega * dt) - 1.0) + _norm(
+        c_states[:-1, 2]) * np.sinh(omega * dt) / omega
+    people_speed = np.max(_norm(people.velocities), axis=1)  # (m,) fastest person on each piece
+    screen = 0.5 * (distance[:-1] + distance_b - ((com_speed + people_speed[p]) * dt)[:, None])
+    i, j = np.nonzero(screen < target)
+    if i.size == 0:
+        return best
+    order = np.argsort(screen[i, j], kind="stable")  # the most promising first: best drops soonest
+    for n in order.tolist():
+        bracket, person = int(i[n]), int(j[n])
+        if screen[bracket, person] >= best - tol:
+            continue
+        gap = _PairGap(trajectory, people, int(k[bracket]), int(p[bracket]), person)
+        best = _refine(gap, float(ta[bracket]), float(tb[bracket]), best, tol)
+    return best
+
+
+def _clearance_common(
+    name: str, trajectory: object, robot_radius: float, dt: float, tol: float | None
+) -> tuple[LIPMTrajectory, float, float, float | None]:
+    trajectory = _check_trajectory(name, trajectory)
+    robot_radius = check_nonnegative(f"{name} robot_radius", robot_radius)
+    dt = check_positive(f"{name} dt", dt)
+    if tol is not None:
+        tol = check_positive(f"{name} tol", tol)
+    return trajectory, robot_radius, dt, tol
+
+
+def _sample_times(a: float, b: float, dt: float) -> np.ndarray:
+    count = max(1, math.ceil((b - a) / dt - 1e-9))
+    return np.linspace(a, b, count + 1)
+
+
 def clearance(
     trajectory: LIPMTrajectory,
     crowd: Crowd,
@@ -410,50 +647,55 @@ def clearance(
     t_start: float,
     t_end: float,
     dt: float = 0.01,
+    tol: float | None = DEFAULT_CLEARANCE_TOL,
 ) -> float:
     """Smallest surface-to-surface distance [m] between the robot disc and any true person.
 
-    ``||c(t) - z(t)|| - robot_radius - R_person`` minimised over ``[t_start, t_end]`` sampled
-    uniformly at a step ``<= dt`` [s], both ends included (a sampled value, not certified: it can
-    overestimate the true minimum by at most ``(max relative speed) dt / 2``). Negative when the
-    discs overlap; ``inf`` for an empty crowd.
+    ``||c(t) - z(t)|| - robot_radius - R_person`` minimised over ``[t_start, t_end]`` in continuous
+    time, exact to ``tol`` [m] (default 1e-9): the value is attained at some instant (or is its limit
+    at an interval boundary, for a trajectory whose intervals do not chain continuously), so it is
+    not below the true minimum beyond float rounding, and it is at most ``tol`` above it. The search starts
+    from uniform samples at a step ``<= dt`` [s] (both ends included) and refines every bracket
+    between samples that could hold a smaller value (see :func:`_min_distance`); the result is never
+    above the sampled minimum. ``tol=None`` returns that sampled minimum (the metric before it was
+    made exact, which can overestimate the true minimum by up to ``(max relative speed) dt / 2``).
+    Negative when the discs overlap; ``inf`` for an empty crowd.
     """
-    trajectory = _check_trajectory("clearance", trajectory)
+    trajectory, robot_radius, dt, tol = _clearance_common("clearance", trajectory, robot_radius, dt, tol)
     if not isinstance(crowd, Crowd):
         raise ConfigError(f"clearance: crowd must be a Crowd, got {type(crowd).__name__}")
-    robot_radius = check_nonnegative("clearance robot_radius", robot_radius)
-    dt = check_positive("clearance dt", dt)
     a, b = _window("clearance", trajectory, t_start, t_end)
     if len(crowd) == 0:
         return math.inf
-    count = max(1, math.ceil((b - a) / dt - 1e-9))
-    t = np.linspace(a, b, count + 1)
-    c = trajectory.position(t)
-    people = crowd.positions_at(t)
-    distance = np.linalg.norm(people - c[:, None, :], axis=2)
-    return float(np.min(distance) - robot_radius - crowd.radius)
+    pieces = _LinearPieces(np.array([a, b]), np.zeros(1), crowd.positions[None], crowd.velocities[None])
+    distance = _min_distance(trajectory, pieces, _sample_times(a, b, dt), tol)
+    return float(distance - robot_radius - crowd.radius)
 
 
-def clearance_motion(trajectory: LIPMTrajectory, motion: PeopleMotion, robot_radius: float, dt: float = 0.01) -> float:
+def clearance_motion(
+    trajectory: LIPMTrajectory,
+    motion: PeopleMotion,
+    robot_radius: float,
+    dt: float = 0.01,
+    tol: float | None = DEFAULT_CLEARANCE_TOL,
+) -> float:
     """:func:`clearance` against people moving along ``motion``, over the motion's span.
 
-    The same uniform samples (step ``<= dt``, both ends), plus every boundary of the people's
-    pieces; the people's positions are exact (piecewise linear) at every sample. With a single
-    piece (the blind crowd) the samples and the arithmetic are those of :func:`clearance`.
+    Exact to ``tol`` [m] on the piecewise-linear motion (every boundary of the people's pieces is a
+    cut of the search, so that on each bracket both the CoM and the people move smoothly). The
+    samples it starts from, and its value with ``tol=None``: the uniform samples (step ``<= dt``,
+    both ends) plus every piece boundary, with the people's positions exact at every sample; with a
+    single piece (the blind crowd) the samples and the arithmetic are those of :func:`clearance`.
     """
-    trajectory = _check_trajectory("clearance_motion", trajectory)
+    trajectory, robot_radius, dt, tol = _clearance_common("clearance_motion", trajectory, robot_radius, dt, tol)
     if not isinstance(motion, PeopleMotion):
         raise ConfigError(f"clearance_motion: motion must be a PeopleMotion, got {type(motion).__name__}")
-    robot_radius = check_nonnegative("clearance robot_radius", robot_radius)
-    dt = check_positive("clearance dt", dt)
     a, b = _window("clearance_motion", trajectory, motion.start, motion.end)
     if len(motion) == 0:
         return math.inf
-    count = max(1, math.ceil((b - a) / dt - 1e-9))
-    t = np.linspace(a, b, count + 1)
+    t = _sample_times(a, b, dt)
     if motion.pieces > 1:
         t = np.union1d(t, motion.times[1:-1])
-    c = trajectory.position(t)
-    people = motion.positions_at(t)
-    distance = np.linalg.norm(people - c[:, None, :], axis=2)
-    return float(np.min(distance) - robot_radius - motion.radius)
+    pieces = _LinearPieces(motion.times, motion.t_ref, motion.origins, motion.velocities)
+    distance = _min_distance(trajectory, pieces, t, tol)
+    return float(distance - robot_radius - motion.radius)
