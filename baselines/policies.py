@@ -1,7 +1,7 @@
-"""The built-in policies: the two MPC baselines, created by name.
+"""The built-in policies: the registered MPC strategies (:mod:`baselines.registry`), by name.
 
-A policy meets stable-baselines3's ``PolicyPredictor`` protocol
-(``predict(observation, state, episode_start, deterministic) -> (action, state)``) so the evaluation
+A policy meets :class:`ttd_gym.policy.Policy` (stable-baselines3's ``PolicyPredictor`` protocol,
+``predict(observation, state, episode_start, deterministic) -> (action, state)``) so the evaluation
 harness treats built-in and learned policies alike. The MPC is the robot's walking controller and
 runs inside the environment; a policy only chooses the reference-velocity adjustment, which is
 zero for the baselines. ``policy.controller`` names the controller the environment must run.
@@ -14,15 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from baselines.registry import strategy, strategy_names
 from ttd_gym.errors import ConfigError
 
 __all__ = ["MPCPolicy", "make", "names"]
-
-_DESCRIPTIONS = {
-    "mpc_ps": "MPC_PS: passive safety (Hierarchy 1 of the paper)",
-    "mpc_ttd": "MPC_TTD: time-to-danger maximisation (Hierarchy 2 of the paper)",
-    "mpc_pfs": "MPC_PFS: passive friendly safety (MPC_PS, at rest where each person could have stopped)",
-}
 
 
 class MPCPolicy:
@@ -34,7 +29,7 @@ class MPCPolicy:
         self.name = name
         self.controller = name
         self.preset: str | None = None
-        self.description = _DESCRIPTIONS[name]
+        self.description = strategy(name).description
 
     def __repr__(self) -> str:
         return f"MPCPolicy({self.name!r})"
@@ -57,13 +52,13 @@ class MPCPolicy:
 
 
 def names() -> list[str]:
-    """Names of the built-in policies."""
-    return list(_DESCRIPTIONS)
+    """Names of the built-in policies: the registered strategies."""
+    return strategy_names()
 
 
 def make(name: str) -> MPCPolicy:
-    """The built-in policy ``name`` (see :func:`names`)."""
-    if not isinstance(name, str) or name not in _DESCRIPTIONS:
+    """The built-in policy ``name`` (see :func:`names`); an unknown name raises ConfigError."""
+    if not isinstance(name, str) or name not in names():
         close = difflib.get_close_matches(str(name), names(), n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise ConfigError(f"unknown policy {name!r}{hint} (known: {', '.join(names())})")

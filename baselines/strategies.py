@@ -1,8 +1,8 @@
-"""The strategies as walking controllers: the paper's MPC_PS (Hierarchy 1) and MPC_TTD (Hierarchy 2),
-and MPC_PFS (passive friendly safety, which the paper names: SPEC 8).
+"""The strategies as walking controllers, one factory per registered strategy.
 
-These factories are the entry points registered in :mod:`ttd_gym.control` under ``"mpc_ps"`` and
-``"mpc_ttd"``.
+Thin conveniences over :mod:`baselines.registry` (the one source of the strategies):
+``mpc_ps(**kw)`` is ``registry.make_controller("mpc_ps", **kw)``. The environment does not use
+these names: it finds the registry through the ``ttd_gym.controllers`` entry point.
 """
 
 from __future__ import annotations
@@ -10,22 +10,28 @@ from __future__ import annotations
 from typing import Any
 
 from baselines.mpc.controller import MPCController
-from baselines.mpc.hierarchy import passive_friendly_safety, passive_safety, time_to_danger
+from baselines.registry import make_controller
 
-__all__ = ["mpc_ps", "mpc_ttd", "mpc_pfs"]
+__all__ = ["mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb"]
 
 
 def mpc_ps(**kwargs: Any) -> MPCController:
     """MPC_PS: (W) + (C) at every instant + (S) at t_{i+N}; then (O_s) + (O_r)."""
-    return MPCController(passive_safety, **kwargs)
+    return make_controller("mpc_ps", **kwargs)
 
 
 def mpc_ttd(**kwargs: Any) -> MPCController:
     """MPC_TTD: (W) + (S); (C) at t_{i+1}; ...; (C) at t_{i+N}; then (O_s) + (O_r)."""
-    return MPCController(time_to_danger, **kwargs)
+    return make_controller("mpc_ttd", **kwargs)
 
 
 def mpc_pfs(**kwargs: Any) -> MPCController:
     """MPC_PFS: MPC_PS with the zones at its rest instants grown by each person's reaction and
     braking distance (``reaction_time`` 0.5 s, ``braking`` 1.0 m/s^2; SPEC 8)."""
-    return MPCController(passive_friendly_safety, **kwargs)
+    return make_controller("mpc_pfs", **kwargs)
+
+
+def mpc_ttd_curb(**kwargs: Any) -> MPCController:
+    """MPC_TTD_CURB: MPC_TTD with the CoM's speed towards a person bounded by ``curb_speed``
+    (0.1 m/s) at the instants where the followed plan violates that person's collision row."""
+    return make_controller("mpc_ttd_curb", **kwargs)

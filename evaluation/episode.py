@@ -6,9 +6,11 @@ Policy specifications (``policy_spec``) accepted everywhere in :mod:`evaluation`
 * a path to a saved model, a ``.zip`` file or a directory: ``agents.load(path)`` (safe: nothing
   is unpickled); :class:`TrustedModel` ``(path)`` loads it with ``trust=True`` (full unpickling,
   ``ttd-gym evaluate --trust-model``);
-* a policy object with ``predict(observation, state=None, episode_start=None, deterministic=True)
-  -> (action, state)`` (SB3's ``PolicyPredictor``), ``name`` and optionally ``controller``,
-  ``preset`` and ``reset(seed=None)``. It must be picklable to run in worker processes.
+* a policy object meeting :class:`ttd_gym.policy.Policy`: ``predict(observation, state=None,
+  episode_start=None, deterministic=False) -> (action, state)`` (SB3's ``PolicyPredictor``),
+  optionally ``name``, ``controller``, ``preset`` and ``reset(seed=None)``; checked by
+  :func:`ttd_gym.policy.check_policy` (a clear error naming what is missing). It must be
+  picklable to run in worker processes.
 
 A policy runs on the env controller named by its ``controller`` attribute; an object without one
 runs on ``controller`` (the argument), ``"mpc_ttd"`` by default.
@@ -29,6 +31,7 @@ import numpy as np
 
 from evaluation.scenarios import Scenario
 from ttd_gym.errors import ConfigError
+from ttd_gym.policy import check_policy
 
 __all__ = [
     "DEFAULT_CONTROLLER",
@@ -109,12 +112,7 @@ def resolve_policy(spec: Any) -> Any:
             )
         _CACHE[spec] = policy
         return policy
-    if not callable(getattr(spec, "predict", None)):
-        raise ConfigError(
-            f"policy {spec!r} has no predict(observation, state, episode_start, deterministic) "
-            "method; pass a baseline name, a saved model path or a policy object"
-        )
-    return spec
+    return check_policy(spec)
 
 
 def policy_name(policy: Any) -> str:

@@ -140,7 +140,7 @@ def test_friendly_block_is_the_rest_rows_shifted_by_the_braking_distance():
     state = Plant(ROBOT, preset("fine")).initial_state()
     zones = DangerZones(0.0, np.array([[3.0, 0.2], [2.5, -1.0]]), np.array([[-0.5, 0.0], [0.0, 0.3]]),
                         np.array([0.6, 0.7]), np.array([0.05, 0.0]), np.arange(2))
-    blocks, _s, _l = ctrl.model.blocks(state, zones, np.array([0.5, 0.0]), ctrl.predicted_com(state, np.array([0.5, 0.0])), friendly=True)
+    blocks, _s, _l = ctrl.model.blocks(state, zones, np.array([0.5, 0.0]), ctrl.predicted_com(state, np.array([0.5, 0.0])), names=("friendly", "collision", "settle"))
     N, J = ctrl.model.horizon, ctrl.model.settle_steps
     rest_A = np.vstack([blocks[f"collision@{N}"].A, blocks["settle"].A])
     rest_l = np.concatenate([blocks[f"collision@{N}"].lower, blocks["settle"].lower])
@@ -331,7 +331,7 @@ def test_paper_preset_problem_is_well_conditioned():
 
 
 def test_policies_by_name():
-    assert baselines.names() == ["mpc_ps", "mpc_ttd", "mpc_pfs"]
+    assert baselines.names() == ["mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb"]
     policy = baselines.make("mpc_ttd")
     action, state = policy.predict(np.zeros(10))
     assert action.shape == (2,) and not action.any() and state is None

@@ -65,6 +65,7 @@ class MPCController:
         rest_speed: float = 0.05,
         reaction_time: float = 0.5,
         braking: float = 1.0,
+        curb_speed: float = 0.1,
         tolerance: float = 1e-3,
     ) -> None:
         self._hierarchy_spec = hierarchy
@@ -84,6 +85,7 @@ class MPCController:
         self.rest_speed = check_positive("rest_speed", rest_speed)
         self.reaction_time = check_nonnegative("reaction_time", reaction_time)
         self.braking = check_positive("braking", braking)
+        self.curb_speed = check_nonnegative("curb_speed", curb_speed)
         self.name = hierarchy.name if isinstance(hierarchy, Hierarchy) else hierarchy(1).name
         self._model: MPCModel | None = None
         self._plan: Plan | None = None
@@ -102,11 +104,13 @@ class MPCController:
             rest_speed=self.rest_speed,
             reaction_time=self.reaction_time,
             braking=self.braking,
+            curb_speed=self.curb_speed,
         )
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)
         self._levels = self.hierarchy.expand(discretisation.horizon)
-        self._friendly = any("friendly" in level for level in self._levels)  # build it only if used
+        # only the blocks the hierarchy names are built at each step
+        self._block_names = tuple(dict.fromkeys(name for level in self._levels for name in level))
         self.level_names = self.hierarchy.level_names(discretisation.horizon)
         self.reset()
 
@@ -151,7 +155,7 @@ class MPCController:
         """The lexicographic problem at this instant, the hierarchy level of each problem level."""
         blocks, support, layout = self.model.blocks(
             state, zones, reference_velocity, self.predicted_com(state, reference_velocity),
-            friendly=self._friendly,
+            names=self._block_names,
         )
         levels: list[Level] = []
         index: list[int] = []

@@ -1,22 +1,23 @@
 """Hierarchies: which blocks of the MPC go into which priority level (paper §VI).
 
 A hierarchy is an ordered tuple of levels, each a tuple of block names of
-:meth:`baselines.mpc.model.MPCModel.blocks`: ``"walking"``, ``"stop"``, ``"rest"``, ``"settle"``, ``"collision@k"``
-(``k = 1..N``), ``"collision"`` (shorthand for all of them) and ``"objectives"``. New hierarchies are
-a few lines, e.g. ``Hierarchy("mine", (("walking", "stop", "collision@1"), ("objectives",)))``.
+:meth:`baselines.mpc.model.MPCModel.blocks` (the block methods registered with
+:func:`baselines.mpc.model.block`): ``"walking"``, ``"stop"``, ``"rest"``, ``"settle"``,
+``"friendly"``, ``"objectives"``, and the per-instant blocks ``"collision@k"`` / ``"curb@k"``
+(``k = 1..N``; ``"collision"`` is shorthand for all of them). New hierarchies are a few lines, e.g.
+``Hierarchy("mine", (("walking", "stop", "collision@1"), ("objectives",)))``. The strategies that
+use them are registered in :mod:`baselines.registry`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
+from baselines.mpc.model import block_names, per_instant_blocks
 from ttd_gym.errors import ConfigError
 
 __all__ = ["Hierarchy", "passive_safety", "passive_safety_literal", "passive_friendly_safety",
-           "time_to_danger", "HIERARCHIES"]
-
-_BASE_BLOCKS = ("walking", "stop", "rest", "settle", "friendly", "objectives", "collision")
+           "time_to_danger", "time_to_danger_curb"]
 
 
 @dataclass(frozen=True)
@@ -30,28 +31,33 @@ class Hierarchy:
         """The levels with ``"collision"`` expanded to ``collision@1 .. collision@N``; validated."""
         out = []
         seen: set[str] = set()
+        per_instant = per_instant_blocks()
+        known = block_names()
         for i, level in enumerate(self.levels):
             names: list[str] = []
             for block in level:
-                if block == "collision":
-                    names.extend(f"collision@{k}" for k in range(1, horizon + 1))
-                elif block.startswith("collision@"):
+                base, at, index = block.partition("@")
+                if base in per_instant and not at:
+                    names.extend(f"{base}@{k}" for k in range(1, horizon + 1))
+                elif base in per_instant:
                     try:
-                        k = int(block.split("@", 1)[1])
+                        k = int(index)
                     except ValueError:
                         k = -1
                     if not 1 <= k <= horizon:
                         raise ConfigError(
-                            f"hierarchy {self.name!r} level {i}: block {block!r} must be collision@k "
+                            f"hierarchy {self.name!r} level {i}: block {block!r} must be {base}@k "
                             f"with 1 <= k <= {horizon}"
                         )
                     names.append(block)
-                elif block in _BASE_BLOCKS:
+                elif block in known:
                     names.append(block)
                 else:
+                    listed = [n for n in known if n not in per_instant] + [
+                        f"{n}, {n}@k" for n in known if n in per_instant]
                     raise ConfigError(
                         f"hierarchy {self.name!r} level {i}: unknown block {block!r} "
-                        f"(known: walking, stop, rest, settle, friendly, objectives, collision, collision@k)"
+                        f"(known: {', '.join(listed)})"
                     )
             for name in names:
                 if name in seen:
@@ -109,9 +115,17 @@ def time_to_danger(horizon: int) -> Hierarchy:
     return Hierarchy("mpc_ttd", (("walking", "stop"),) + collisions + (("objectives",),))
 
 
-HIERARCHIES: dict[str, Callable[[int], Hierarchy]] = {
-    "mpc_ps": passive_safety,
-    "mpc_ttd": time_to_danger,
-    "mpc_ps_literal": passive_safety_literal,
-    "mpc_pfs": passive_friendly_safety,
-}
+def time_to_danger_curb(horizon: int) -> Hierarchy:
+    """MPC_TTD_CURB: MPC_TTD with, right below each instant's collision level, the curb of that
+    instant (block ``"curb@k"``: the CoM's speed towards each person whose collision row the
+    followed plan violates there, bounded by ``curb_speed``).
+
+    (W) + (S); (C) at t_{i+1}; curb at t_{i+1}; ...; (C) at t_{i+N}; curb at t_{i+N}; objectives.
+    Where the followed plan meets every collision row the curb has no row and the hierarchy is
+    MPC_TTD's; where it does not, a slower approach at instant k takes priority over the collision
+    levels of the later instants (the paper's §VIII direction: fewer fast collisions).
+    """
+    levels: tuple[tuple[str, ...], ...] = (("walking", "stop"),)
+    for k in range(1, horizon + 1):
+        levels += ((f"collision@{k}",), (f"curb@{k}",))
+    return Hierarchy("mpc_ttd_curb", levels + (("objectives",),))

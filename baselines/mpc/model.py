@@ -28,17 +28,68 @@ is inevitable" (paper eq. 18) asks of a LIPM; the hierarchy ``passive_safety_res
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import numpy as np
 
 from ttd_gym.config import Discretisation, RobotConfig
+from ttd_gym.errors import ConfigError
 from ttd_gym.robot.gait import DOUBLE_SUPPORT, Gait, Support
 from ttd_gym.robot.plan import Plan
 from ttd_gym.robot.plant import RobotState
 from ttd_gym.zones import DangerZones
 
-__all__ = ["Block", "MPCModel", "Layout"]
+__all__ = ["Block", "CollisionRows", "MPCModel", "Layout", "StepTerms", "block", "block_names",
+           "per_instant_blocks"]
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+#: Block name -> the function that builds it, ``builder(model, terms)`` (filled by :func:`block`).
+_BLOCK_METHODS: dict[str, Callable[..., Any]] = {}
+#: The blocks built per horizon instant: ``name`` stands for ``name@1 .. name@N``.
+_PER_INSTANT: set[str] = set()
+
+
+def block(name: str, *, per_instant: bool = False) -> Callable[[_F], _F]:
+    """Register the decorated function as the builder of block ``name`` of :class:`MPCModel`.
+
+    The builder is a method of the model: ``builder(model, terms)``, ``terms`` the instant's
+    :class:`StepTerms`; the built-in blocks are methods of :class:`MPCModel` decorated with this,
+    a new block can be a module-level function decorated the same way (docs/mpc.md). It returns a
+    :class:`Block`, or None (no rows at this instant). With ``per_instant`` it returns a dict of
+    the blocks ``name@k`` (``k = 1..N``, those with rows), and a hierarchy may name each ``name@k``
+    alone or ``name`` for all of them (:mod:`baselines.mpc.hierarchy`). Registering another
+    builder under a taken name raises ConfigError (the same function again is accepted).
+    """
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ConfigError(f"a block name must be an identifier, got {name!r}")
+
+    def register(builder: _F) -> _F:
+        if not callable(builder):
+            raise ConfigError(f"block {name!r}: the builder must be a function (model, terms), got {builder!r}")
+        old = _BLOCK_METHODS.get(name)
+        if old is not None and (old.__module__, old.__qualname__) != (builder.__module__, builder.__qualname__):
+            raise ConfigError(f"block {name!r} is already built by {old.__module__}.{old.__qualname__}")
+        if old is not None and (name in _PER_INSTANT) != per_instant:
+            raise ConfigError(f"block {name!r} is already registered with per_instant={not per_instant}")
+        _BLOCK_METHODS[name] = builder
+        if per_instant:
+            _PER_INSTANT.add(name)
+        return builder
+
+    return register
+
+
+def block_names() -> tuple[str, ...]:
+    """Names of the registered blocks, in registration order."""
+    return tuple(_BLOCK_METHODS)
+
+
+def per_instant_blocks() -> frozenset[str]:
+    """The registered blocks built once per horizon instant (``name@k``)."""
+    return frozenset(_PER_INSTANT)
 
 
 @dataclass(frozen=True)
@@ -54,6 +105,33 @@ class Block:
     def rows(self) -> int:
         """Number of rows."""
         return int(self.A.shape[0])
+
+
+@dataclass
+class CollisionRows:
+    """The linearised (C) rows of one instant, per horizon instant ``1..N`` then settling instant:
+    ``A[i] x >= lower[i]`` (one row per perceived person); ``normal`` (N+J, P, 2) the unit
+    normals from each zone's centre to the predicted CoM ``predicted`` (N+1+J, 2)."""
+
+    A: list[np.ndarray]
+    lower: list[np.ndarray]
+    normal: np.ndarray
+    predicted: np.ndarray
+
+
+@dataclass
+class StepTerms:
+    """What the blocks of one sampling instant are built from (see :meth:`MPCModel.terms`)."""
+
+    state: RobotState
+    zones: DangerZones
+    reference_velocity: np.ndarray  # [m/s] (2,)
+    predicted_com: np.ndarray  # [m] (N+1(+J), 2) the followed plan, shifted
+    support: Support
+    layout: Layout
+    maps: list[dict[str, tuple[np.ndarray, np.ndarray]]]  # per axis: MPCModel.com_maps
+    feet: list[tuple[np.ndarray, np.ndarray]]  # per axis: the support centres' (selection, constant)
+    collision: CollisionRows | None = field(default=None)  # filled by MPCModel.collision_rows
 
 
 @dataclass(frozen=True)
@@ -96,8 +174,10 @@ class MPCModel:
         rest_speed: float = 0.05,
         reaction_time: float = 0.5,
         braking: float = 1.0,
+        curb_speed: float = 0.1,
     ) -> None:
         self.robot = robot
+        self.curb_speed = curb_speed  # [m/s] bound of the CoM's speed towards a person (block "curb")
         self.collision_margin = collision_margin
         self.rest_speed = rest_speed
         self.reaction_time = reaction_time  # [s] tau_h of passive friendly safety (block "friendly")
@@ -185,6 +265,31 @@ class MPCModel:
         return out
 
     # ------------------------------------------------------------------ blocks
+    def block_names(self) -> tuple[str, ...]:
+        """Names of the block methods of this model (``"collision"`` stands for ``collision@k``)."""
+        return tuple(_BLOCK_METHODS)
+
+    def terms(
+        self,
+        state: RobotState,
+        zones: DangerZones,
+        reference_velocity: np.ndarray,
+        predicted_com: np.ndarray,
+    ) -> StepTerms:
+        """The terms every block of this instant is built from (supports, layout, affine maps)."""
+        support = self.support(state)
+        layout = self.layout(support)
+        return StepTerms(
+            state=state,
+            zones=zones,
+            reference_velocity=np.asarray(reference_velocity, dtype=np.float64),
+            predicted_com=np.asarray(predicted_com),
+            support=support,
+            layout=layout,
+            maps=[self.com_maps(state, layout, a) for a in (0, 1)],
+            feet=[self._foot_terms(state, support, layout, a) for a in (0, 1)],
+        )
+
     def blocks(
         self,
         state: RobotState,
@@ -192,28 +297,45 @@ class MPCModel:
         reference_velocity: np.ndarray,
         predicted_com: np.ndarray,
         *,
-        friendly: bool = False,
+        names: Iterable[str] | None = None,
     ) -> tuple[dict[str, Block], Support, Layout]:
-        """All blocks of the MPC at this instant.
+        """The blocks ``names`` of the MPC at this instant (all of :meth:`block_names` if None).
 
-        Names: ``"walking"`` (W: CoP in support, CoM in its box, step region), ``"stop"`` (S),
-        ``"rest"`` (``c_dot_N = 0``),
-        ``"collision@k"`` for ``k = 1..N`` (C at instant k, one row per perceived person),
-        ``"settle"`` (C at the instants ``t_N + j T``, ``j = 1..J``, of the settling tail: the CoM
-        still moving towards ``p_N`` after (S), until its speed is below ``rest_speed``),
-        ``"friendly"`` (only with ``friendly=True``: C at ``t_N`` and the settling tail with each
-        zone grown by its person's reaction and braking distance, passive friendly safety) and
+        Each name is built by its block method (registered with :func:`block`; the built-in ones
+        are the methods ``block_<name>``):
+        ``"walking"`` (W: CoP in support, CoM in its box, step region), ``"stop"`` (S),
+        ``"rest"`` (``c_dot_N = 0``), ``"collision"`` (blocks ``"collision@k"`` for ``k = 1..N``:
+        C at instant k, one row per perceived person), ``"settle"`` (C at the instants
+        ``t_N + j T``, ``j = 1..J``, of the settling tail: the CoM still moving towards ``p_N``
+        after (S), until its speed is below ``rest_speed``), ``"friendly"`` (C at ``t_N`` and the
+        settling tail with each zone grown by its person's reaction and braking distance, passive
+        friendly safety), ``"curb"`` (blocks ``"curb@k"``: the CoM's speed towards a person
+        bounded at the instants where the followed plan violates that person's collision row) and
         ``"objectives"`` (O_s and O_r, weighted). ``predicted_com`` (N+1+J, 2), or (N+1, 2) with
         the last row repeated for the tail, gives the normals of the linearised collision
-        constraints (the previous plan shifted by one interval).
+        constraints (the previous plan shifted by one interval). A block without rows (e.g. the
+        collision blocks with nobody perceived) is absent from the result.
         """
+        terms = self.terms(state, zones, reference_velocity, predicted_com)
+        # "collision@3" is built by the builder of "collision"
+        wanted = self.block_names() if names is None else tuple(dict.fromkeys(n.split("@", 1)[0] for n in names))
+        blocks: dict[str, Block] = {}
+        for name in wanted:
+            if name not in _BLOCK_METHODS:
+                raise ConfigError(f"MPCModel has no block {name!r} (known: {', '.join(self.block_names())})")
+            built = _BLOCK_METHODS[name](self, terms)
+            if isinstance(built, Block):
+                blocks[name] = built
+            elif built is not None:
+                blocks.update(built)
+        return blocks, terms.support, terms.layout
+
+    @block("walking")
+    def block_walking(self, terms: StepTerms) -> Block:
+        """(W): CoP in the support region (2), CoM in its box (3), step region (4)."""
         robot = self.robot
-        N = self.horizon
-        support = self.support(state)
-        layout = self.layout(support)
+        state, support, layout, maps, feet = terms.state, terms.support, terms.layout, terms.maps, terms.feet
         n = layout.n
-        maps = [self.com_maps(state, layout, a) for a in (0, 1)]
-        feet = [self._foot_terms(state, support, layout, a) for a in (0, 1)]
         hcop = robot.cop_half_size
         hcom = robot.com_half_size
         ds = support.foot[1:] == DOUBLE_SUPPORT
@@ -264,85 +386,152 @@ class MPCModel:
                     walk_A.append(row[None])
                     walk_l.append(np.array([bounds[0] + offset]))
                     walk_u.append(np.array([bounds[1] + offset]))
-        blocks: dict[str, Block] = {
-            "walking": Block(np.vstack(walk_A), np.concatenate(walk_l), np.concatenate(walk_u))
-        }
+        return Block(np.vstack(walk_A), np.concatenate(walk_l), np.concatenate(walk_u))
 
-        # (S): d_0 = stop_row @ P on both axes
-        stop_A = np.zeros((2, n))
+    @block("stop")
+    def block_stop(self, terms: StepTerms) -> Block:
+        """(S): ``xi_dot_N = 0``, as ``d_0 = stop_row @ P`` on both axes."""
+        state, layout = terms.state, terms.layout
+        stop_A = np.zeros((2, layout.n))
         stop_b = np.zeros(2)
         for a in (0, 1):
             p0 = state.com[0, a] - state.com[2, a] / self.omega**2
             xi0 = state.com[0, a] + state.com[1, a] / self.omega
             stop_A[a, layout.cop(a)] = self.stop_row[1:]
             stop_b[a] = (xi0 - p0) - self.stop_row[0] * p0
-        blocks["stop"] = Block(stop_A, stop_b, stop_b.copy())
-        # "rest": c_dot_N = 0; with (S) the robot is then at rest at t_N (c = xi = p)
-        rest_A = np.zeros((2, n))
+        return Block(stop_A, stop_b, stop_b.copy())
+
+    @block("rest")
+    def block_rest(self, terms: StepTerms) -> Block:
+        """``c_dot_N = 0``: with (S) the robot is then at rest at ``t_N`` (``c = xi = p``)."""
+        N = self.horizon
+        rest_A = np.zeros((2, terms.layout.n))
         rest_b = np.zeros(2)
         for a in (0, 1):
-            vm, vc = maps[a]["v"]
+            vm, vc = terms.maps[a]["v"]
             rest_A[a] = vm[N]
             rest_b[a] = -vc[N]
-        blocks["rest"] = Block(rest_A, rest_b, rest_b.copy())
+        return Block(rest_A, rest_b, rest_b.copy())
 
-        # (C) linearised collision avoidance: one block per instant 1..N, then the settling tail
+    def collision_rows(self, terms: StepTerms) -> CollisionRows | None:
+        """The linearised collision rows (C) of every instant ``1..N`` and of the settling tail
+        (None with nobody perceived); computed once per instant and shared by the blocks."""
+        if terms.collision is not None:
+            return terms.collision
+        zones = terms.zones
         P = len(zones)
-        if P:
-            J = self.settle_steps
-            times = state.time + self.period * np.arange(1, N + 1)
-            times = np.concatenate([times, times[-1] + self.period * np.arange(1, J + 1)])
-            centres, radii = zones.at(times)  # (N+J, P, 2), (N+J, P)
-            sigma = robot.radius + radii + self.collision_margin  # (N+J, P)
-            pred = np.asarray(predicted_com)
-            if pred.shape[0] < N + 1 + J:  # no tail given: the last predicted position
-                pred = np.vstack([pred, np.repeat(pred[-1:], N + 1 + J - pred.shape[0], axis=0)])
-            normal = pred[1 : N + 1 + J, None, :] - centres  # (N+J, P, 2)
-            dist = np.linalg.norm(normal, axis=-1)
-            bad = dist < 1e-9
-            if np.any(bad):
-                fallback = state.com[0][None, None, :] - centres
-                fdist = np.linalg.norm(fallback, axis=-1)
-                fallback = np.where(
-                    (fdist > 1e-9)[..., None], fallback / np.maximum(fdist, 1e-12)[..., None], np.array([-1.0, 0.0])
-                )
-                normal = np.where(bad[..., None], fallback, normal / np.maximum(dist, 1e-12)[..., None])
-            else:
-                normal = normal / dist[..., None]
-            cmx, ccx = maps[0]["c"]
-            cmy, ccy = maps[1]["c"]
-            pmx, pcx = maps[0]["p"]
-            pmy, pcy = maps[1]["p"]
-            # the CoM's affine map (x row, y row, x constant, y constant) at each instant; in the
-            # tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T)
-            com_at = [(cmx[k], cmy[k], ccx[k], ccy[k]) for k in range(1, N + 1)]
-            com_at += [
-                (f * cmx[N] + (1.0 - f) * pmx[N], f * cmy[N] + (1.0 - f) * pmy[N],
-                 f * ccx[N] + (1.0 - f) * pcx[N], f * ccy[N] + (1.0 - f) * pcy[N])
-                for f in self.settle_decay
-            ]
-            rows_A, rows_l = [], []
-            for i, (mx, my, kx, ky) in enumerate(com_at):
-                ni = normal[i]  # (P, 2)
-                rows_A.append(ni[:, :1] * mx + ni[:, 1:] * my)
-                rows_l.append(sigma[i] + np.einsum("pa,pa->p", ni, centres[i]) - ni[:, 0] * kx - ni[:, 1] * ky)
-            for k in range(1, N + 1):
-                blocks[f"collision@{k}"] = Block(rows_A[k - 1], rows_l[k - 1], np.full(P, np.inf))
-            if J:
-                blocks["settle"] = Block(np.vstack(rows_A[N:]), np.concatenate(rows_l[N:]), np.full(J * P, np.inf))
-            # passive friendly safety (SPEC 8): at the rest instants (t_N and the settling tail)
-            # each zone grown by the distance d_b = s tau_h + s^2 / (2 b_h) its person, at the
-            # highest speed s = |v_hat| + |z~dot| the zone allows, needs to react and stop
-            if friendly:
-                speed = np.linalg.norm(zones.velocities, axis=1) + zones.growth
-                grow = speed * self.reaction_time + speed**2 / (2.0 * self.braking)
-                blocks["friendly"] = Block(np.vstack(rows_A[N - 1 :]),
-                                           np.concatenate(rows_l[N - 1 :]) + np.tile(grow, J + 1),
-                                           np.full((J + 1) * P, np.inf))
+        if not P:
+            return None
+        robot, state, maps = self.robot, terms.state, terms.maps
+        N = self.horizon
+        J = self.settle_steps
+        times = state.time + self.period * np.arange(1, N + 1)
+        times = np.concatenate([times, times[-1] + self.period * np.arange(1, J + 1)])
+        centres, radii = zones.at(times)  # (N+J, P, 2), (N+J, P)
+        sigma = robot.radius + radii + self.collision_margin  # (N+J, P)
+        pred = terms.predicted_com
+        if pred.shape[0] < N + 1 + J:  # no tail given: the last predicted position
+            pred = np.vstack([pred, np.repeat(pred[-1:], N + 1 + J - pred.shape[0], axis=0)])
+        normal = pred[1 : N + 1 + J, None, :] - centres  # (N+J, P, 2)
+        dist = np.linalg.norm(normal, axis=-1)
+        bad = dist < 1e-9
+        if np.any(bad):
+            fallback = state.com[0][None, None, :] - centres
+            fdist = np.linalg.norm(fallback, axis=-1)
+            fallback = np.where(
+                (fdist > 1e-9)[..., None], fallback / np.maximum(fdist, 1e-12)[..., None], np.array([-1.0, 0.0])
+            )
+            normal = np.where(bad[..., None], fallback, normal / np.maximum(dist, 1e-12)[..., None])
+        else:
+            normal = normal / dist[..., None]
+        cmx, ccx = maps[0]["c"]
+        cmy, ccy = maps[1]["c"]
+        pmx, pcx = maps[0]["p"]
+        pmy, pcy = maps[1]["p"]
+        # the CoM's affine map (x row, y row, x constant, y constant) at each instant; in the
+        # tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T)
+        com_at = [(cmx[k], cmy[k], ccx[k], ccy[k]) for k in range(1, N + 1)]
+        com_at += [
+            (f * cmx[N] + (1.0 - f) * pmx[N], f * cmy[N] + (1.0 - f) * pmy[N],
+             f * ccx[N] + (1.0 - f) * pcx[N], f * ccy[N] + (1.0 - f) * pcy[N])
+            for f in self.settle_decay
+        ]
+        rows_A, rows_l = [], []
+        for i, (mx, my, kx, ky) in enumerate(com_at):
+            ni = normal[i]  # (P, 2)
+            rows_A.append(ni[:, :1] * mx + ni[:, 1:] * my)
+            rows_l.append(sigma[i] + np.einsum("pa,pa->p", ni, centres[i]) - ni[:, 0] * kx - ni[:, 1] * ky)
+        terms.collision = CollisionRows(A=rows_A, lower=rows_l, normal=normal, predicted=pred)
+        return terms.collision
 
-        # (O_s) velocity tracking and (O_r) CoP centring at every instant 1..N
+    @block("collision", per_instant=True)
+    def block_collision(self, terms: StepTerms) -> dict[str, Block]:
+        """(C) at each instant: blocks ``"collision@k"``, ``k = 1..N``, one row per person."""
+        rows = self.collision_rows(terms)
+        if rows is None:
+            return {}
+        P = len(terms.zones)
+        return {f"collision@{k}": Block(rows.A[k - 1], rows.lower[k - 1], np.full(P, np.inf))
+                for k in range(1, self.horizon + 1)}
+
+    @block("settle")
+    def block_settle(self, terms: StepTerms) -> Block | None:
+        """(C) at the settling tail's instants ``t_N + j T``, ``j = 1..J``."""
+        rows = self.collision_rows(terms)
+        N, J = self.horizon, self.settle_steps
+        if rows is None or not J:
+            return None
+        return Block(np.vstack(rows.A[N:]), np.concatenate(rows.lower[N:]), np.full(J * len(terms.zones), np.inf))
+
+    @block("friendly")
+    def block_friendly(self, terms: StepTerms) -> Block | None:
+        """Passive friendly safety (SPEC 8): (C) at the rest instants (``t_N`` and the settling
+        tail) with each zone grown by the distance ``d_b = s tau_h + s^2 / (2 b_h)`` its person,
+        at the highest speed ``s = |v_hat| + |z~dot|`` the zone allows, needs to react and stop."""
+        rows = self.collision_rows(terms)
+        if rows is None:
+            return None
+        N, J, zones = self.horizon, self.settle_steps, terms.zones
+        speed = np.linalg.norm(zones.velocities, axis=1) + zones.growth
+        grow = speed * self.reaction_time + speed**2 / (2.0 * self.braking)
+        return Block(np.vstack(rows.A[N - 1 :]), np.concatenate(rows.lower[N - 1 :]) + np.tile(grow, J + 1),
+                     np.full((J + 1) * len(zones), np.inf))
+
+    @block("curb", per_instant=True)
+    def block_curb(self, terms: StepTerms) -> dict[str, Block]:
+        """The curb on fast collisions (MPC_TTD_CURB): at each instant ``k = 1..N``, for each
+        person whose collision row (C) the followed plan (shifted: ``predicted_com``) violates
+        there, the CoM's velocity component towards that person bounded,
+        ``-n_k^T c_dot_k <= curb_speed`` (``n_k`` the row's unit normal, from the zone's centre to
+        the predicted CoM). Blocks ``"curb@k"`` only for the instants with such a person: where the
+        followed plan meets every row there is no curb at all."""
+        rows = self.collision_rows(terms)
+        if rows is None:
+            return {}
+        N, maps = self.horizon, terms.maps
+        vmx, vcx = maps[0]["v"]
+        vmy, vcy = maps[1]["v"]
+        out: dict[str, Block] = {}
+        for k in range(1, N + 1):
+            normal = rows.normal[k - 1]  # (P, 2)
+            # the row on positions is n^T c_k >= lower + n^T (constant part of c_k), i.e.
+            # n^T (c_k - z_k) >= sigma_k; the followed plan puts c_k at predicted[k]
+            const = normal[:, 0] * maps[0]["c"][1][k] + normal[:, 1] * maps[1]["c"][1][k]
+            unmet = normal @ rows.predicted[k] < rows.lower[k - 1] + const
+            if not np.any(unmet):
+                continue
+            ni = normal[unmet]
+            A = ni[:, :1] * vmx[k] + ni[:, 1:] * vmy[k]  # n^T c_dot_k, affine part
+            lower = -self.curb_speed - ni[:, 0] * vcx[k] - ni[:, 1] * vcy[k]
+            out[f"curb@{k}"] = Block(A, lower, np.full(int(unmet.sum()), np.inf))
+        return out
+
+    @block("objectives")
+    def block_objectives(self, terms: StepTerms) -> Block:
+        """(O_s) velocity tracking and (O_r) CoP centring at every instant 1..N, weighted."""
+        N, maps, feet = self.horizon, terms.maps, terms.feet
         obj_A, obj_b, obj_w = [], [], []
-        vref = np.asarray(reference_velocity, dtype=np.float64)
+        vref = terms.reference_velocity
         for a in (0, 1):
             vm, vc = maps[a]["v"]
             obj_A.append(vm[1:])
@@ -355,8 +544,7 @@ class MPCModel:
             obj_b.append(fc - pc[1:])
             obj_w.append(np.full(N, np.sqrt(self.cop_weight)))
         b = np.concatenate(obj_b)
-        blocks["objectives"] = Block(np.vstack(obj_A), b, b.copy(), np.concatenate(obj_w))
-        return blocks, support, layout
+        return Block(np.vstack(obj_A), b, b.copy(), np.concatenate(obj_w))
 
     # ------------------------------------------------------------------ decoding
     def decode(self, x: np.ndarray, state: RobotState, support: Support, layout: Layout) -> Plan:
