@@ -143,6 +143,12 @@ def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument("--position-error", type=_floats, action="append", help="[m] (default 0 0.15 0.30)")
     parser.add_argument("--velocity-error", type=_floats, action="append", help="[m/s] (default 0 0.05 0.10)")
     parser.add_argument("--max-time", type=_floats, default=None, help="episode length [s] (default 20)")
+    parser.add_argument(
+        "--after-contact", default="stop", metavar="MODE",
+        help="stop (default: the episode ends at the first contact, the paper's protocol) or continue "
+             "(it runs to --max-time through every contact: contact count, total contact time, worst "
+             "closing speed per episode)",
+    )
     _crowd_arguments(parser)
     parser.add_argument("--executor", default="local", help="local (default), ray or serial")
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
@@ -159,12 +165,13 @@ def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
 def _evaluate(args: argparse.Namespace) -> int:
     import ttd_gym
     from evaluation import scenarios as grid_module
-    from evaluation.harness import EXECUTORS, evaluate, policy_labels
+    from evaluation.harness import AFTER_CONTACT, EXECUTORS, evaluate, policy_labels
     from evaluation.metrics import collision_rate
     from evaluation.report import write_report
     from ttd_gym.validation import check_choice
 
     preset = check_choice("--preset", args.preset, ttd_gym.preset_names())
+    after_contact = check_choice("--after-contact", args.after_contact, AFTER_CONTACT)
     if args.crowds_per_condition < 1:
         raise ConfigError(f"--crowds-per-condition must be >= 1, got {args.crowds_per_condition}")
     if args.seed < 0:
@@ -202,6 +209,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         workers=args.workers,
         progress=not args.no_progress,
         env_kwargs=env_kwargs,
+        after_contact=after_contact,
         metadata={
             "crowds_per_condition": args.crowds_per_condition,
             "base_seed": args.seed,

@@ -157,6 +157,14 @@ def run_episode(
 ) -> dict[str, Any]:
     """Run ``policy_spec`` on ``scenario`` until the first collision or the time limit.
 
+    With ``env_kwargs={"continue_after_collision": True}`` (``evaluate(after_contact="continue")``)
+    the episode runs to the time limit through every contact; the first contact still gives the
+    ``collided``/``collision_time``/... columns, and ``contact_count``, ``contact_time`` and
+    ``worst_closing_speed`` sum up every contact (from the environment's ``contacts_begun``,
+    ``contact_time`` and ``max_closing_speed``). In the default stop mode ``contact_count`` is 0
+    or 1, ``worst_closing_speed`` the first contact's closing speed and ``contact_time`` nan (not
+    measured: the episode ends at the contact).
+
     Returns one row with the columns of :data:`evaluation.results.COLUMNS`. ``env_kwargs`` are
     extra keyword arguments of the environment (e.g. ``max_time``); ``name`` overrides the
     policy's recorded name; ``frame_sink``, if given, receives the ``rgb_array`` frame after the
@@ -182,6 +190,7 @@ def run_episode(
                 f"env_kwargs must not set {reserved!r}: the harness sets it from the policy, the "
                 "preset argument and the scenario"
             )
+    after_contact = "continue" if kwargs.get("continue_after_collision", False) is True else "stop"
     start = time.perf_counter()
     env = gymnasium.make(
         ENV_ID,
@@ -210,6 +219,10 @@ def run_episode(
         failures = 0
         retries = 0
         steps = 0
+        first: dict[str, Any] | None = None  # the info of the step with the first contact
+        contacts = 0
+        contact_time = 0.0
+        worst_closing = math.nan
         state = None
         episode_start = np.ones((1,), dtype=bool)
         while True:
@@ -231,15 +244,30 @@ def run_episode(
             fallbacks += bool(info["fallback"])
             failures += info["solver_status"] != "optimal"
             retries += bool(info.get("solver_retried", False))
+            if first is None and info.get("collision", False):
+                first = info
+            if after_contact == "continue":
+                contacts += int(info["contacts_begun"])
+                contact_time += float(info["contact_time"])
+                if info["contacts_begun"]:
+                    worst_closing = float(np.fmax(worst_closing, float(info["max_closing_speed"])))
             if terminated or truncated:
                 break
     finally:
         env.close()
         crowd_model = str(getattr(env.unwrapped, "crowd_model", "blind"))
         burden = env.unwrapped.people_burden() if hasattr(env.unwrapped, "people_burden") else None
-    collided = bool(info.get("collision", False))
-    # The episode stops at the first contact; without one, at the end of the last step.
-    duration = (float(info["collision_time"]) if collided else float(info["time"])) - t0
+    if after_contact == "stop":
+        collided = bool(info.get("collision", False))
+        # The episode stops at the first contact; without one, at the end of the last step.
+        duration = (float(info["collision_time"]) if collided else float(info["time"])) - t0
+        contacts = int(collided)
+        worst_closing = float(info["normal_speed"]) if collided else math.nan
+        contact_time = math.nan
+    else:  # the whole episode; the first contact's columns from its step
+        duration = float(info["time"]) - t0
+        collided = first is not None
+        info = first if first is not None else info
     nan = math.nan
     ttd_array = np.asarray(ttds, dtype=float)
     return {
@@ -272,4 +300,8 @@ def run_episode(
         "people_max_deviation": burden.max_deviation if burden is not None else 0.0,
         "people_mean_delay": burden.mean_delay if burden is not None else 0.0,
         "people_affected": burden.affected if burden is not None else 0,
+        "after_contact": after_contact,
+        "contact_count": float(contacts),
+        "contact_time": float(contact_time),
+        "worst_closing_speed": float(worst_closing),
     }

@@ -47,9 +47,11 @@ from evaluation.settings import digest, episode_settings, policy_identity, stand
 from ttd_gym.errors import ConfigError
 from ttd_gym.validation import check_choice, check_int
 
-__all__ = ["EXECUTORS", "EpisodeError", "Task", "evaluate", "policy_labels", "write_run_json"]
+__all__ = ["AFTER_CONTACT", "EXECUTORS", "EpisodeError", "Task", "evaluate", "policy_labels", "write_run_json"]
 
 EXECUTORS: tuple[str, ...] = ("local", "ray", "serial")
+#: What an episode does at a contact: ``"stop"`` (the paper's protocol) or ``"continue"``.
+AFTER_CONTACT: tuple[str, ...] = ("stop", "continue")
 
 #: ``runner(policy_spec, scenario, preset, env_kwargs, *, controller, name) -> row``
 Runner = Callable[..., dict]
@@ -471,6 +473,7 @@ def evaluate(
     controller: str | None = None,
     metadata: Mapping[str, Any] | None = None,
     runner: Runner = run_episode,
+    after_contact: str = "stop",
 ) -> pd.DataFrame:
     """Run every policy on every scenario; one row per (policy, scenario), sorted by key.
 
@@ -492,6 +495,11 @@ def evaluate(
             ``base_seed`` entry is also part of the episodes' settings.
         runner: the function that runs one episode (default :func:`run_episode`); it must be
             picklable for the ``local`` and ``ray`` executors.
+        after_contact: ``"stop"`` (default: an episode ends at its first contact, the paper's
+            protocol) or ``"continue"`` (it runs to the time limit through every contact, and the
+            rows count the contacts, their total time and the worst closing speed). Continue is the
+            env argument ``continue_after_collision=True``, so its rows carry other settings than
+            stop rows and never mix with them in one directory.
 
     Returns:
         The rows of these (policy, preset, scenario, settings) keys, in the order of
@@ -522,6 +530,13 @@ def evaluate(
     if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
         raise ConfigError(f"env_kwargs must be a dict or None, got {env_kwargs!r}")
     env_kwargs = dict(env_kwargs or {})
+    after_contact = check_choice("after_contact", after_contact, AFTER_CONTACT)
+    if "continue_after_collision" in env_kwargs:
+        raise ConfigError(
+            "env_kwargs must not set 'continue_after_collision': pass after_contact='continue' (or 'stop')"
+        )
+    if after_contact == "continue":
+        env_kwargs["continue_after_collision"] = True
     out_path = Path(out) if out is not None else None
     if out_path is not None:
         _check_out(out_path)

@@ -40,6 +40,7 @@ __all__ = [
     "paired_flags",
     "mcnemar",
     "relative_reduction",
+    "contact_summary",
 ]
 
 CONDITION_COLUMNS: tuple[str, ...] = ("crowd_size", "position_error", "velocity_error")
@@ -293,3 +294,28 @@ def relative_reduction(
         n_boot=n_boot,
         undefined_resamples=int(n_boot - defined.sum()),
     )
+
+
+def contact_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per policy, over its episodes run through every contact (``after_contact == "continue"``):
+    episodes, % with a contact, mean contacts per episode, % with two or more, mean total contact
+    time [s], and the median and largest of the episodes' worst closing speeds [m/s] (over those
+    with a contact). Empty when no episode ran in continue mode."""
+    _check_frame(df, ("policy", "after_contact", "contact_count", "contact_time", "worst_closing_speed"))
+    rows = {}
+    cont = df[df["after_contact"] == "continue"]
+    for policy in _policies(cont):
+        sub = cont[cont["policy"] == policy]
+        n = len(sub)
+        count = sub["contact_count"].to_numpy(dtype=float)
+        worst = sub["worst_closing_speed"].dropna()
+        rows[policy] = {
+            "episodes": n,
+            "with contact [%]": 100.0 * float(np.mean(count > 0)),
+            "contacts / episode": float(np.mean(count)),
+            ">= 2 contacts [%]": 100.0 * float(np.mean(count >= 2)),
+            "contact time / episode [s]": float(sub["contact_time"].mean()),
+            "worst closing, median [m/s]": float(worst.median()) if len(worst) else float("nan"),
+            "worst closing, max [m/s]": float(worst.max()) if len(worst) else float("nan"),
+        }
+    return pd.DataFrame.from_dict(rows, orient="index")

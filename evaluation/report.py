@@ -19,7 +19,7 @@ from typing import Any
 import pandas as pd
 
 from evaluation.findings import paper_findings
-from evaluation.metrics import by_condition, collision_rate, mcnemar, relative_reduction
+from evaluation.metrics import by_condition, collision_rate, contact_summary, mcnemar, relative_reduction
 from evaluation.plots import plot_all
 from evaluation.results import load_results
 from evaluation.severity import CHEST, HRP2_MASS, permissible_speed, severity_table
@@ -209,6 +209,7 @@ def _preset_section(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
         "",
     ]
     lines += _severity(df)
+    lines += _contacts(df)
     if len(policies) > 1:
         lines += _paired(df, policies)
     lines += _findings(df)
@@ -227,6 +228,27 @@ def _severity(df: pd.DataFrame) -> list[str]:
         f"({CHEST.effective_mass:g} kg); the share of collisions closing faster than ISO/TS 15066's "
         f"permissible transient-contact speed for the chest, F_T / sqrt(mu k) = {limit:.2f} m/s "
         "(F_T 280 N, k 25 N/mm), with its 95 % Wilson interval (docs/evaluation.md).",
+        "",
+    ]
+
+
+def _contacts(df: pd.DataFrame) -> list[str]:
+    """The continue-after-contact section (only when some episodes ran through their contacts)."""
+    if "after_contact" not in df or not (df["after_contact"] == "continue").any():
+        return []
+    stopped = int((df["after_contact"] != "continue").sum())
+    return [
+        "### Every contact (`--after-contact continue`)",
+        "",
+        markdown_table(contact_summary(df)),
+        "",
+        "These episodes ran the full time limit through their contacts (the people of a blind crowd "
+        "walk on through the robot). A contact begins when the robot's disc enters a person's not "
+        "touching it (certified search); contact time is the time touching anyone (10 ms grid); the "
+        "worst closing speed is the largest closing speed along the line of centres at the beginning "
+        "of any of the episode's contacts. The collision count, time and velocity above use each "
+        "episode's first contact." + (f" {stopped} episode(s) of this preset stopped at their first "
+                                      "contact and are not in this table." if stopped else ""),
         "",
     ]
 

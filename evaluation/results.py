@@ -151,6 +151,16 @@ SCHEMA: tuple[Column, ...] = (
            "preferred speed [s] (negative: ahead); 0 for blind", default=0.0),
     Column("people_affected", "int", "people who deviated more than 1e-9 m from their free motion [-]; 0 for blind",
            default=0, **_NONNEG),
+    Column("after_contact", "str", "'stop': the episode ended at the first contact (the paper's protocol); "
+           "'continue': it ran to the time limit through every contact (str)",
+           pattern=r"stop|continue", default="stop"),
+    Column("contact_count", "float", "contacts that began in the episode [-] (stop mode: 0 or 1); nan: not "
+           "recorded (files written before the column existed)", nan=True, default=float("nan"), **_NONNEG),
+    Column("contact_time", "float", "total time in contact with anyone [s] (continue mode, 10 ms grid); nan in "
+           "stop mode and in files written before the column existed", nan=True, default=float("nan"), **_NONNEG),
+    Column("worst_closing_speed", "float", "largest closing speed along the line of centres over the episode's "
+           "contacts [m/s] (stop mode: the first contact's normal_speed); nan without contact or not recorded",
+           nan=True, default=float("nan"), **_NONNEG),
 )
 
 _BY_NAME: dict[str, Column] = {c.name: c for c in SCHEMA}

@@ -49,6 +49,11 @@ def test_committed_results_fine_rows_are_reproduced(policy, scenario):
         if column == "solver_retries" and math.isnan(old):
             assert value >= 0  # not recorded in results/fine (written before the column existed)
             continue
+        if column in ("contact_count", "worst_closing_speed") and math.isnan(old):
+            # not recorded in results/fine; in stop mode they repeat the first contact's columns
+            assert value == (1.0 if new["collided"] else 0.0) if column == "contact_count" else (
+                math.isnan(value) if not new["collided"] else value == new["normal_speed"]), column
+            continue
         if isinstance(value, float) and not isinstance(value, bool):
             if math.isnan(old):
                 assert math.isnan(value), column

@@ -43,6 +43,8 @@ from ttd_gym.zones import DangerZones
 
 __all__ = [
     "Contact",
+    "ContactSpan",
+    "contacts_motion",
     "time_to_danger",
     "first_danger",
     "first_contact",
@@ -457,3 +459,104 @@ def clearance_motion(trajectory: LIPMTrajectory, motion: PeopleMotion, robot_rad
     people = motion.positions_at(t)
     distance = np.linalg.norm(people - c[:, None, :], axis=2)
     return float(np.min(distance) - robot_radius - motion.radius)
+
+
+@dataclass(frozen=True)
+class ContactSpan:
+    """Every contact of one window (the continue-after-contact bookkeeping, see :func:`contacts_motion`).
+
+    ``events`` are the contacts that *begin* in the window (a person not touching the robot at
+    the window's start, or at the start of a piece of the people's motion, whose disc the robot's
+    enters), each certified like :func:`first_contact_motion`; ``contact_time`` is the time in the
+    window during which the robot touches anyone, sampled; ``touching`` (Z,) who touches the robot
+    at the window's end.
+    """
+
+    events: tuple[Contact, ...]
+    contact_time: float  # [s]
+    touching: np.ndarray  # (Z,) bool
+
+
+def contacts_motion(
+    trajectory: LIPMTrajectory,
+    motion: PeopleMotion,
+    robot_radius: float,
+    touching: np.ndarray | None = None,
+    dt: float = 0.01,
+    tol: float = DEFAULT_TOL,
+) -> ContactSpan:
+    """The contacts between the robot disc and people moving along ``motion``, over its span.
+
+    ``touching`` (Z,) marks the people already in contact at the window's start (the previous
+    window's :attr:`ContactSpan.touching`; None: those overlapping the robot at the start). A new
+    contact is an entry of a person not touching: per piece of the motion, the certified search
+    (:func:`first_entry`) is run again from each entry found, the people found so far excluded. A
+    person who leaves contact and re-enters it inside one piece (0.1 s in ``fine``) is counted
+    once. ``contact_time`` sums the sub-intervals of a uniform grid of step ``<= dt`` over the
+    window whose midpoint has an overlap (error below ``dt`` per contact and its end).
+    """
+    if not isinstance(motion, PeopleMotion):
+        raise ConfigError(f"contacts_motion: motion must be a PeopleMotion, got {type(motion).__name__}")
+    trajectory = _check_trajectory("contacts_motion", trajectory)
+    robot_radius = check_nonnegative("contacts_motion robot_radius", robot_radius)
+    dt = check_positive("contacts_motion dt", dt)
+    a, b = _window("contacts_motion", trajectory, motion.start, motion.end)
+    z = len(motion)
+    reach = robot_radius + motion.radius
+
+    def overlapping(t: float) -> np.ndarray:
+        gap = np.linalg.norm(motion.positions_at(np.array([t]))[0] - trajectory.position(np.array([t]))[0], axis=1)
+        return gap < reach
+
+    if touching is None:
+        active = overlapping(a) if z else np.zeros(0, dtype=bool)
+    else:
+        active = np.asarray(touching, dtype=bool).copy()
+        if active.shape != (z,):
+            raise ConfigError(f"contacts_motion: touching must have shape ({z},), got {active.shape}")
+    events: list[Contact] = []
+    for k in range(motion.pieces):
+        start, end = max(float(motion.times[k]), a), min(float(motion.times[k + 1]), b)
+        if end < start:
+            continue
+        if k > 0:  # who touches at the piece boundary (a person's motion may change there)
+            active = active & overlapping(start) if z else active
+        origins, velocities, t_ref = motion.origins[k], motion.velocities[k], float(motion.t_ref[k])
+        t0 = start
+        while z and not np.all(active):
+            free = np.nonzero(~active)[0]
+            hit = first_entry(
+                trajectory, origins[free], velocities[free], np.full(free.size, motion.radius),
+                np.zeros(free.size), t_ref, robot_radius, t0, end, tol,
+            )
+            if hit is None:
+                break
+            time, j = hit
+            person = int(free[j])
+            found = _first_contact_pieces(
+                trajectory, [(time, end, t_ref, origins[person : person + 1], velocities[person : person + 1])],
+                motion.radius, robot_radius, tol,
+            )
+            if found is None:  # the entry found in the subset, measured on the person alone
+                found = Contact(time=float(time), person=person, relative_velocity=math.nan,
+                                robot_speed=math.nan, normal_speed=math.nan, distance=math.nan)
+            events.append(Contact(time=found.time, person=person, relative_velocity=found.relative_velocity,
+                                  robot_speed=found.robot_speed, normal_speed=found.normal_speed,
+                                  distance=found.distance))
+            active[person] = True
+            t0 = float(time)
+    count = max(1, math.ceil((b - a) / dt - 1e-9))
+    grid = np.linspace(a, b, count + 1)
+    mid = 0.5 * (grid[:-1] + grid[1:])
+    if z:
+        gaps = np.linalg.norm(motion.positions_at(mid) - trajectory.position(mid)[:, None, :], axis=2)
+        busy = np.any(gaps < reach, axis=1)
+        contact_time = float(np.sum(np.diff(grid)[busy]))
+        touching_end = overlapping(b)
+        for event in events:  # an entry found at the very end (within the search tolerance)
+            if event.time >= b - tol:
+                touching_end[event.person] = True
+    else:
+        contact_time = 0.0
+        touching_end = np.zeros(0, dtype=bool)
+    return ContactSpan(events=tuple(events), contact_time=contact_time, touching=touching_end)

@@ -31,6 +31,7 @@ from ttd_gym.envs.observation import (
     observation_bounds,
 )
 from ttd_gym.errors import ConfigError, SimulationError
+from ttd_gym.geometry import contacts_motion
 from ttd_gym.robot.gait import DOUBLE_SUPPORT, LEFT
 from ttd_gym.robot.plan import Plan
 from ttd_gym.robot.plant import RobotState
@@ -161,7 +162,11 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
     ``time, com, com_velocity, cop, support_foot, reference_velocity, ttd, collision, fallback,
     solver_status, solver_retried, violations, clearance, rewards, cost, collision_count``;
     on a step with a collision also ``collision_time, relative_velocity, robot_speed,
-    normal_speed, person``. Wall-clock measurements are not simulated content and are not in
+    normal_speed, person``; with ``continue_after_collision=True`` also ``contacts_begun`` (contacts
+    that began in the step: a person not touching the robot whose disc it enters, certified),
+    ``contact_time`` [s] (time in the step during which the robot touches anyone, sampled every
+    10 ms) and ``max_closing_speed`` [m/s] (the largest closing speed of the contacts begun, 0 if
+    none), from :func:`ttd_gym.geometry.contacts_motion`. Wall-clock measurements are not simulated content and are not in
     ``info`` (so two seeded runs compare equal): the controller's solve time of the last step is
     ``env.unwrapped.last_timing["solve_time"]`` [s].
 
@@ -235,6 +240,8 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         self._steps = 0
         self._done = False
         self._collision_count = 0
+        self._touching: np.ndarray | None = None  # continue_after_collision: who touches the robot now
+        self._contacts: tuple[int, float, float] = (0, 0.0, 0.0)  # (begun, time [s], worst closing [m/s])
         self._renderer: Any = None
         self._cop_trail: list[np.ndarray] = []
         self._footsteps: list[np.ndarray] = []
@@ -290,6 +297,8 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         self._steps = 0
         self._done = False
         self._collision_count = 0
+        self._touching = None
+        self._contacts = (0, 0.0, 0.0)
         self.last_timing = {"solve_time": 0.0}
         state = self.world.state
         if self.render_mode is not None:
@@ -326,6 +335,11 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         self._steps += 1
         if contact is not None:
             self._collision_count += 1
+        if self.continue_after_collision:
+            span = contacts_motion(result.interval, result.people, self.robot.radius, self._touching)
+            self._touching = span.touching
+            speeds = [e.normal_speed for e in span.events]
+            self._contacts = (len(span.events), span.contact_time, max(speeds) if speeds else 0.0)
         if self.render_mode is not None:
             self._cop_trail.append(self.plant.cop(new_state))
             if cs.landing is not None:
@@ -494,6 +508,11 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
             "cost": 1.0 if contact is not None else 0.0,
             "collision_count": self._collision_count,
         }
+        if self.continue_after_collision:
+            begun, contact_time, closing = self._contacts
+            info["contacts_begun"] = int(begun)
+            info["contact_time"] = float(contact_time)
+            info["max_closing_speed"] = float(closing)
         if contact is not None:
             info["collision_time"] = float(contact.time)
             info["relative_velocity"] = _plain(contact.relative_velocity)
