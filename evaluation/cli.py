@@ -21,6 +21,7 @@ Bad arguments exit with status 2 and a one-line message (no traceback); an inter
 from __future__ import annotations
 
 import argparse
+import math
 import importlib
 import sys
 from collections.abc import Callable, Sequence
@@ -43,6 +44,8 @@ __all__ = [
 DEFAULT_CROWDS_PER_CONDITION = 2
 DEFAULT_OUT = "ttd-gym-results"
 DEFAULT_POLICIES = ("mpc_ps", "mpc_ttd")
+#: The baselines that ``--reference-speeds`` runs at each speed.
+FRONT_BASELINES = ("mpc_ps", "mpc_ttd")
 
 Handler = Callable[[argparse.Namespace], int]
 Builder = Callable[[argparse.ArgumentParser], Handler]
@@ -123,6 +126,24 @@ def _crowd_kwargs(args: argparse.Namespace) -> dict[str, object]:
     return {"crowd_model": args.crowd_model, **({"crowd_params": params} if params else {})}
 
 
+def _speed_list(text: str) -> list[float]:
+    """``"0.2,0.3"`` -> [0.2, 0.3]: positive, finite, distinct reference speeds [m/s]."""
+    from baselines.policies import MAX_REFERENCE_SPEED
+
+    speeds = []
+    for part in text.split(","):
+        try:
+            value = float(part)
+        except ValueError:
+            raise ConfigError(f"--reference-speeds: {part.strip()!r} is not a speed in m/s (e.g. 0.2,0.3,0.4)") from None
+        if not math.isfinite(value) or not 0.0 < value <= MAX_REFERENCE_SPEED:
+            raise ConfigError(f"--reference-speeds: {part.strip()!r} must be in (0, {MAX_REFERENCE_SPEED:g}] m/s")
+        speeds.append(value)
+    if len({f"{v:g}" for v in speeds}) != len(speeds):
+        raise ConfigError(f"--reference-speeds: repeated reference speed in {text!r}")
+    return speeds
+
+
 def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument(
         "--policy",
@@ -143,6 +164,11 @@ def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument("--position-error", type=_floats, action="append", help="[m] (default 0 0.15 0.30)")
     parser.add_argument("--velocity-error", type=_floats, action="append", help="[m/s] (default 0 0.05 0.10)")
     parser.add_argument("--max-time", type=_floats, default=None, help="episode length [s] (default 20)")
+    parser.add_argument(
+        "--reference-speeds", default=None, metavar="V1,V2,...",
+        help="also evaluate the baselines (mpc_ps, mpc_ttd) at these reference speeds [m/s], as policies "
+             "mpc_ps@V ...: the report's collision rate vs speed front, against which every policy is tested",
+    )
     parser.add_argument(
         "--after-contact", default="stop", metavar="MODE",
         help="stop (default: the episode ends at the first contact, the paper's protocol) or continue "
@@ -189,6 +215,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     policies = args.policy or list(DEFAULT_POLICIES)
+    if args.reference_speeds is not None:
+        speeds = _speed_list(args.reference_speeds)
+        policies = list(policies) + [f"{b}@{v:g}" for b in FRONT_BASELINES for v in speeds]
     if args.trust_model:
         from evaluation.episode import trusted_model_specs
 

@@ -38,7 +38,9 @@ __all__ = [
     "TrustedModel",
     "trusted_model_specs",
     "ENV_ID",
+    "merged_env_kwargs",
     "policy_name",
+    "policy_env_kwargs",
     "resolve_policy",
     "run_episode",
 ]
@@ -63,9 +65,8 @@ class TrustedModel:
 
 def trusted_model_specs(specs: Sequence[Any]) -> list[Any]:
     """``specs`` with every saved-model path wrapped in :class:`TrustedModel` (baselines kept)."""
-    names = set(_baseline_names())
     return [
-        TrustedModel(os.fspath(s)) if isinstance(s, (str, os.PathLike)) and os.fspath(s) not in names else s
+        TrustedModel(os.fspath(s)) if isinstance(s, (str, os.PathLike)) and not _is_baseline(os.fspath(s)) else s
         for s in specs
     ]
 
@@ -74,6 +75,35 @@ def _baseline_names() -> list[str]:
     import baselines
 
     return list(baselines.names())
+
+
+def _is_baseline(spec: str) -> bool:
+    from baselines.policies import is_baseline
+
+    return is_baseline(spec)
+
+
+def policy_env_kwargs(policy: Any) -> dict[str, Any]:
+    """The environment arguments a policy brings (``policy.env_kwargs``, e.g. a baseline at its own
+    reference speed); {} if none."""
+    own = getattr(policy, "env_kwargs", None)
+    if own is None:
+        return {}
+    if not isinstance(own, Mapping):
+        raise ConfigError(f"policy {policy_name(policy)!r}: its env_kwargs must be a dict, got {own!r}")
+    return dict(own)
+
+
+def merged_env_kwargs(policy: Any, env_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``env_kwargs`` with the policy's own environment arguments; a clash raises ConfigError."""
+    merged = dict(env_kwargs or {})
+    for key, value in policy_env_kwargs(policy).items():
+        if key in merged:
+            raise ConfigError(
+                f"policy {policy_name(policy)!r} sets the env argument {key!r} itself; do not pass it in env_kwargs"
+            )
+        merged[key] = value
+    return merged
 
 
 def resolve_policy(spec: Any) -> Any:
@@ -93,7 +123,7 @@ def resolve_policy(spec: Any) -> Any:
         if spec in _CACHE:
             return _CACHE[spec]
         names = _baseline_names()
-        if spec in names:
+        if _is_baseline(spec):
             import baselines
 
             policy = baselines.make(spec)
@@ -183,7 +213,7 @@ def run_episode(
         raise ConfigError(f"scenario must be an evaluation.scenarios.Scenario, got {scenario!r}")
     policy = resolve_policy(policy_spec)
     _check_preset(policy, preset)
-    kwargs = dict(env_kwargs or {})
+    kwargs = merged_env_kwargs(policy, env_kwargs)
     for reserved in ("controller", "preset", "crowd_size", "position_error", "velocity_error"):
         if reserved in kwargs:
             raise ConfigError(
@@ -212,6 +242,7 @@ def run_episode(
             frame_sink(env.render())
         t0 = float(info.get("time", 0.0))
         previous = np.asarray(info["com"], dtype=float) if "com" in info else None
+        x0 = float(previous[0]) if previous is not None else math.nan
         distance = 0.0
         clearance = math.inf
         ttds: list[float] = []
@@ -287,6 +318,7 @@ def run_episode(
         "min_distance": clearance,
         "distance_walked": distance,
         "mean_speed": distance / duration if duration > 0 else nan,
+        "progress_speed": (float(previous[0]) - x0) / duration if duration > 0 and previous is not None else nan,
         "mean_ttd": float(np.nanmean(ttd_array)) if np.isfinite(ttd_array).any() else nan,
         "min_ttd": float(np.nanmin(ttd_array)) if np.isfinite(ttd_array).any() else nan,
         "fallbacks": int(fallbacks),

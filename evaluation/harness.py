@@ -38,7 +38,7 @@ from typing import Any
 
 import pandas as pd
 
-from evaluation.episode import ENV_ID, _controller_of, policy_name, resolve_policy, run_episode
+from evaluation.episode import ENV_ID, _controller_of, merged_env_kwargs, policy_name, resolve_policy, run_episode
 from evaluation.errors import EvaluationError, StorageError, WorkerDiedError
 from evaluation.lock import DirectoryLock
 from evaluation.results import SCHEMA, ResultStore, key_of, load_results, rows_to_frame, sort_results
@@ -549,7 +549,8 @@ def evaluate(
         policy = resolve_policy(spec)
         runs_on = _controller_of(policy, controller)
         controllers.add(runs_on)
-        description = episode_settings(policy_identity(spec, policy), runs_on, env_kwargs, base_seed)
+        description = episode_settings(policy_identity(spec, policy), runs_on, merged_env_kwargs(policy, env_kwargs),
+                                       base_seed)
         settings[(name, preset)] = (digest(description), description)
     if runner is run_episode:
         _check_env_kwargs(env_kwargs, preset, controllers)

@@ -41,6 +41,8 @@ __all__ = [
     "mcnemar",
     "relative_reduction",
     "contact_summary",
+    "speed_front",
+    "front_comparison",
 ]
 
 CONDITION_COLUMNS: tuple[str, ...] = ("crowd_size", "position_error", "velocity_error")
@@ -319,3 +321,84 @@ def contact_summary(df: pd.DataFrame) -> pd.DataFrame:
             "worst closing, max [m/s]": float(worst.max()) if len(worst) else float("nan"),
         }
     return pd.DataFrame.from_dict(rows, orient="index")
+
+
+def _reference_point(policy: str) -> tuple[str, float] | None:
+    """``("mpc_ps", 0.3)`` for a reference-speed baseline ``"mpc_ps@0.3"``; None otherwise."""
+    base, at, speed = policy.partition("@")
+    if not at:
+        return None
+    try:
+        return base, float(speed)
+    except ValueError:
+        return None
+
+
+def _progress(sub: pd.DataFrame) -> float:
+    column = "progress_speed" if "progress_speed" in sub and sub["progress_speed"].notna().all() else "mean_speed"
+    return float(sub[column].mean())
+
+
+def speed_front(df: pd.DataFrame) -> pd.DataFrame:
+    """The reference-speed baselines (policies ``"<strategy>@<speed>"``): per point, its strategy,
+    reference speed [m/s], mean progress speed [m/s] (``progress_speed``, else ``mean_speed`` for
+    older files), episodes and collision rate [%] with its 95 % Wilson interval; sorted by strategy
+    and speed. Empty when no such policy was evaluated."""
+    _check_frame(df, ("policy", "collided", "mean_speed"))
+    records = []
+    for policy in _policies(df):
+        point = _reference_point(policy)
+        if point is None:
+            continue
+        sub = df[df["policy"] == policy]
+        collided = sub["collided"].astype(bool)
+        low, high = wilson_interval(int(collided.sum()), len(sub))
+        records.append({
+            "policy": policy, "strategy": point[0], "reference speed [m/s]": point[1],
+            "progress speed [m/s]": _progress(sub), "episodes": len(sub),
+            "rate [%]": 100.0 * float(collided.mean()), "95 % low": 100.0 * low, "95 % high": 100.0 * high,
+        })
+    if not records:
+        return pd.DataFrame()
+    return pd.DataFrame.from_records(records).sort_values(["strategy", "reference speed [m/s]"]).set_index("policy")
+
+
+def front_comparison(df: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
+    """Every other policy against the reference-speed front (:func:`speed_front`).
+
+    For each policy that is not a reference point: its progress speed and collision rate, the
+    *nearest* reference point (the one of closest mean progress speed), that point's speed and
+    rate, the exact McNemar test of the two on their common scenarios (``only policy``, ``only
+    point``, p-value) and a verdict: ``"outside the front"`` when the policy collides significantly
+    less (p < ``alpha``) than the point while progressing at least as fast; ``"inside the front"``
+    when it collides significantly more while progressing at most as fast; otherwise ``"on the
+    front"`` (no significant difference, or faster and more collisions, or slower and fewer, which
+    speed alone may explain). Empty without reference points.
+    """
+    front = speed_front(df)
+    if front.empty:
+        return pd.DataFrame()
+    records = []
+    for policy in _policies(df):
+        if _reference_point(policy) is not None:
+            continue
+        sub = df[df["policy"] == policy]
+        speed = _progress(sub)
+        rate = 100.0 * float(sub["collided"].astype(bool).mean())
+        nearest = (front["progress speed [m/s]"] - speed).abs().idxmin()
+        point = front.loc[nearest]
+        test = mcnemar(df, policy, nearest)
+        faster = speed >= float(point["progress speed [m/s]"])
+        if test.p_value < alpha and test.only_a < test.only_b and faster:
+            verdict = "outside the front"
+        elif test.p_value < alpha and test.only_a > test.only_b and not faster:
+            verdict = "inside the front"
+        else:
+            verdict = "on the front"
+        records.append({
+            "policy": policy, "progress speed [m/s]": speed, "rate [%]": rate, "nearest point": nearest,
+            "point speed [m/s]": float(point["progress speed [m/s]"]), "point rate [%]": float(point["rate [%]"]),
+            "pairs": test.pairs, "only policy": test.only_a, "only point": test.only_b,
+            "McNemar p": test.p_value, "verdict": verdict,
+        })
+    return pd.DataFrame.from_records(records).set_index("policy") if records else pd.DataFrame()

@@ -3,7 +3,9 @@
 * :func:`plot_collision_time`: paper Fig. 4, cumulative % of all episodes collided by time t;
 * :func:`plot_collision_velocity`: paper Fig. 5, cumulative % by relative collision velocity;
 * :func:`plot_rate_by_crowd_size`, :func:`plot_rate_by_error`: collision rate per condition,
-  with 95 % Wilson intervals.
+  with 95 % Wilson intervals;
+* :func:`plot_speed_front`: collision rate against mean progress speed, the reference-speed
+  baselines' front and every other policy (drawn by the report when there is a front).
 
 Each function draws any number of policies, writes a PNG with matplotlib's Agg canvas (no
 display, no global pyplot state) and returns the path.
@@ -19,13 +21,20 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from evaluation.metrics import by_condition, collision_time_curve, collision_velocity_curve
+from evaluation.metrics import (
+    by_condition,
+    collision_time_curve,
+    collision_velocity_curve,
+    front_comparison,
+    speed_front,
+)
 
 __all__ = [
     "plot_collision_time",
     "plot_collision_velocity",
     "plot_rate_by_crowd_size",
     "plot_rate_by_error",
+    "plot_speed_front",
     "plot_all",
 ]
 
@@ -124,3 +133,29 @@ def plot_all(df: pd.DataFrame, directory: str | os.PathLike, prefix: str = "") -
         "rate_by_crowd_size": plot_rate_by_crowd_size(df, directory / f"{prefix}rate_by_crowd_size.png"),
         "rate_by_error": plot_rate_by_error(df, directory / f"{prefix}rate_by_error.png"),
     }
+
+
+def plot_speed_front(df: pd.DataFrame, path: str | os.PathLike) -> Path:
+    """Collision rate against mean progress speed: each reference-speed strategy's points joined
+    (the front, with 95 % Wilson intervals), every other policy as a marker."""
+    front = speed_front(df)
+    others = front_comparison(df)
+    figure = _figure()
+    ax = figure.add_subplot()
+    for strategy, points in front.groupby("strategy", sort=False):
+        x = points["progress speed [m/s]"].to_numpy()
+        y = points["rate [%]"].to_numpy()
+        err = np.vstack([y - points["95 % low"].to_numpy(), points["95 % high"].to_numpy() - y])
+        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=f"{strategy} (reference speeds)")
+        for speed, xi, yi in zip(points["reference speed [m/s]"], x, y, strict=True):
+            ax.annotate(f"{speed:g}", (xi, yi), textcoords="offset points", xytext=(4, -10), fontsize=7)
+    for policy, row in others.iterrows():
+        ax.plot([row["progress speed [m/s]"]], [row["rate [%]"]], marker="*", markersize=11, linestyle="none",
+                label=f"{policy} ({row['verdict']})")
+    ax.set_xlabel("mean progress speed [m/s]")
+    ax.set_ylabel("collisions [% of episodes]")
+    ax.set_title("Collision rate against speed")
+    ax.grid(True, alpha=0.3)
+    if len(front) or len(others):
+        ax.legend(fontsize=7)
+    return _save(figure, path)

@@ -19,8 +19,16 @@ from typing import Any
 import pandas as pd
 
 from evaluation.findings import paper_findings
-from evaluation.metrics import by_condition, collision_rate, contact_summary, mcnemar, relative_reduction
-from evaluation.plots import plot_all
+from evaluation.metrics import (
+    by_condition,
+    collision_rate,
+    contact_summary,
+    front_comparison,
+    mcnemar,
+    relative_reduction,
+    speed_front,
+)
+from evaluation.plots import plot_all, plot_speed_front
 from evaluation.results import load_results
 from evaluation.severity import CHEST, HRP2_MASS, permissible_speed, severity_table
 
@@ -210,6 +218,7 @@ def _preset_section(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
     ]
     lines += _severity(df)
     lines += _contacts(df)
+    lines += _front(out, df, preset)
     if len(policies) > 1:
         lines += _paired(df, policies)
     lines += _findings(df)
@@ -230,6 +239,39 @@ def _severity(df: pd.DataFrame) -> list[str]:
         "(F_T 280 N, k 25 N/mm), with its 95 % Wilson interval (docs/evaluation.md).",
         "",
     ]
+
+
+def _front(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
+    """The speed-matched comparison (only when reference-speed baselines were evaluated)."""
+    front = speed_front(df)
+    if front.empty:
+        return []
+    path = plot_speed_front(df, out / "figures" / f"{preset}_speed_front.png")
+    comparison = front_comparison(df)
+    speed_note = ("" if "progress_speed" in df and df["progress_speed"].notna().all() else
+                  " Some episodes lack `progress_speed` (older files): their mean CoM path speed is used.")
+    lines = [
+        "### Speed-matched comparison",
+        "",
+        "The reference-speed baselines (`<strategy>@<speed>`: the strategy with the reference velocity "
+        "(speed, 0)) trace a front of collision rate against mean progress speed (progress along +x / "
+        "duration, averaged over episodes)." + speed_note,
+        "",
+        markdown_table(front),
+        "",
+        f"![speed front]({os.path.relpath(path, out)})",
+        "",
+    ]
+    if not comparison.empty:
+        lines += [
+            markdown_table(comparison),
+            "",
+            "Each policy against the reference point of nearest progress speed, paired on the same crowds "
+            "(exact McNemar). *Outside the front*: significantly fewer collisions (p < 0.05) at an equal or "
+            "higher speed; *inside*: significantly more at an equal or lower speed; otherwise *on the front*.",
+            "",
+        ]
+    return lines
 
 
 def _contacts(df: pd.DataFrame) -> list[str]:

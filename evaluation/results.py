@@ -151,6 +151,8 @@ SCHEMA: tuple[Column, ...] = (
            "preferred speed [s] (negative: ahead); 0 for blind", default=0.0),
     Column("people_affected", "int", "people who deviated more than 1e-9 m from their free motion [-]; 0 for blind",
            default=0, **_NONNEG),
+    Column("progress_speed", "float", "progress along +x (the reference direction) / duration [m/s]; nan: not "
+           "recorded (files written before the column existed)", nan=True, default=float("nan")),
     Column("after_contact", "str", "'stop': the episode ended at the first contact (the paper's protocol); "
            "'continue': it ran to the time limit through every contact (str)",
            pattern=r"stop|continue", default="stop"),

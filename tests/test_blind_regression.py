@@ -49,6 +49,9 @@ def test_committed_results_fine_rows_are_reproduced(policy, scenario):
         if column == "solver_retries" and math.isnan(old):
             assert value >= 0  # not recorded in results/fine (written before the column existed)
             continue
+        if column == "progress_speed" and math.isnan(old):
+            assert 0.0 < value <= new["mean_speed"]  # not recorded in results/fine
+            continue
         if column in ("contact_count", "worst_closing_speed") and math.isnan(old):
             # not recorded in results/fine; in stop mode they repeat the first contact's columns
             assert value == (1.0 if new["collided"] else 0.0) if column == "contact_count" else (

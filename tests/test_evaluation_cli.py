@@ -66,6 +66,10 @@ def test_executors_agree_on_the_real_environment():
         (["evaluate", "--executor", "dask"], "--executor must be one of"),
         (["report", "/nonexistent/dir"], "no results"),
         (["render", "--out", "x.avi"], ".gif or .mp4"),
+        (["evaluate", "--after-contact", "keep"], "--after-contact must be one of"),
+        (["evaluate", "--reference-speeds", "0.2,fast"], "'fast' is not a speed"),
+        (["evaluate", "--reference-speeds", "0.2,0"], "must be in (0, 1] m/s"),
+        (["evaluate", "--reference-speeds", "0.2,0.2"], "repeated reference speed"),
     ],
 )
 def test_cli_bad_arguments_exit_2_with_one_line(argv, message, capsys, tmp_path, monkeypatch):

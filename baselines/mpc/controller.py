@@ -19,10 +19,14 @@ from ttd_gym.robot.gait import Gait, Support
 from ttd_gym.robot.lipm import LIPMTrajectory
 from ttd_gym.robot.plan import Plan
 from ttd_gym.robot.plant import RobotState
-from ttd_gym.validation import check_nonnegative, check_positive
+from ttd_gym.validation import check_choice, check_nonnegative, check_positive
 from ttd_gym.zones import DangerZones
 
-__all__ = ["MPCController", "RETRY_OPTIONS"]
+__all__ = ["CURB_MODES", "MPCController", "RETRY_OPTIONS"]
+
+#: What block ``"curb"`` bounds (MPC_TTD_CURB): the CoM's speed towards each person whose collision
+#: row is unmet, or both components of its velocity.
+CURB_MODES: tuple[str, ...] = ("towards", "speed")
 
 #: Options of the cascade when it re-solves a problem DAQP failed on inside the control loop: the
 #: kept bands widened 1e-10 and no face polish, the settings the committed results (results/)
@@ -66,6 +70,7 @@ class MPCController:
         reaction_time: float = 0.5,
         braking: float = 1.0,
         curb_speed: float = 0.1,
+        curb_mode: str = "towards",
         tolerance: float = 1e-3,
     ) -> None:
         self._hierarchy_spec = hierarchy
@@ -86,6 +91,7 @@ class MPCController:
         self.reaction_time = check_nonnegative("reaction_time", reaction_time)
         self.braking = check_positive("braking", braking)
         self.curb_speed = check_nonnegative("curb_speed", curb_speed)
+        self.curb_mode = check_choice("curb_mode", curb_mode, CURB_MODES)
         self.name = hierarchy.name if isinstance(hierarchy, Hierarchy) else hierarchy(1).name
         self._model: MPCModel | None = None
         self._plan: Plan | None = None
@@ -105,6 +111,7 @@ class MPCController:
             reaction_time=self.reaction_time,
             braking=self.braking,
             curb_speed=self.curb_speed,
+            curb_mode=self.curb_mode,
         )
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)

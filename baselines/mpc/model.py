@@ -175,9 +175,11 @@ class MPCModel:
         reaction_time: float = 0.5,
         braking: float = 1.0,
         curb_speed: float = 0.1,
+        curb_mode: str = "towards",
     ) -> None:
         self.robot = robot
-        self.curb_speed = curb_speed  # [m/s] bound of the CoM's speed towards a person (block "curb")
+        self.curb_speed = curb_speed  # [m/s] the bound of block "curb"
+        self.curb_mode = curb_mode  # "towards": the CoM's speed towards the person; "speed": |c_dot_x|, |c_dot_y|
         self.collision_margin = collision_margin
         self.rest_speed = rest_speed
         self.reaction_time = reaction_time  # [s] tau_h of passive friendly safety (block "friendly")
@@ -519,6 +521,11 @@ class MPCModel:
             const = normal[:, 0] * maps[0]["c"][1][k] + normal[:, 1] * maps[1]["c"][1][k]
             unmet = normal @ rows.predicted[k] < rows.lower[k - 1] + const
             if not np.any(unmet):
+                continue
+            if self.curb_mode == "speed":
+                A = np.vstack([vmx[k], vmy[k]])
+                const = np.array([vcx[k], vcy[k]])
+                out[f"curb@{k}"] = Block(A, -self.curb_speed - const, self.curb_speed - const)
                 continue
             ni = normal[unmet]
             A = ni[:, :1] * vmx[k] + ni[:, 1:] * vmy[k]  # n^T c_dot_k, affine part

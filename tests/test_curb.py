@@ -1,0 +1,92 @@
+"""MPC_TTD_CURB: the curb on fast collisions is active exactly where its design says."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mpc_helpers import closed_loop
+
+from baselines.mpc.controller import MPCController
+from baselines.mpc.hierarchy import time_to_danger_curb
+from baselines.registry import make_controller, strategy
+from ttd_gym.config import RobotConfig, preset
+from ttd_gym.errors import ConfigError
+from ttd_gym.robot.plant import Plant
+from ttd_gym.zones import DangerZones
+
+ROBOT = RobotConfig()
+
+
+def _zones() -> DangerZones:
+    # an oncoming person on the robot's path, one crossing near it, one far away
+    return DangerZones(0.0, np.array([[1.9, 0.1], [1.0, -1.6], [6.0, 3.0]]),
+                       np.array([[-0.5, 0.0], [0.0, 0.5], [-0.5, 0.0]]),
+                       np.array([0.65, 0.5, 0.5]), np.array([0.05, 0.0, 0.0]), np.arange(3))
+
+
+def _unmet(ctrl, state, zones, pred):
+    """Independently: per instant k = 1..N, the people whose (C) row the predicted CoM violates."""
+    N = ctrl.model.horizon
+    times = state.time + ctrl.model.period * np.arange(1, N + 1)
+    centres, radii = zones.at(times)
+    gap = np.linalg.norm(pred[1 : N + 1, None, :] - centres, axis=2)
+    return gap < ROBOT.radius + radii + ctrl.model.collision_margin
+
+
+@pytest.mark.parametrize("mode", ["towards", "speed"])
+def test_curb_rows_exist_exactly_at_the_unmet_instants_and_people(mode):
+    ctrl = make_controller("mpc_ttd_curb", curb_mode=mode, curb_speed=0.2)
+    state = Plant(ROBOT, preset("fine")).initial_state()
+    zones = _zones()
+    vref = np.array([0.5, 0.0])
+    pred = ctrl.predicted_com(state, vref)
+    unmet = _unmet(ctrl, state, zones, pred)
+    assert unmet.any() and not unmet.all() and not unmet[:, 2].any()  # the test has both cases
+    blocks, _, layout = ctrl.model.blocks(state, zones, vref, pred, names=("curb",))
+    maps = [ctrl.model.com_maps(state, layout, a)["v"] for a in (0, 1)]
+    N = ctrl.model.horizon
+    assert set(blocks) == {f"curb@{k}" for k in range(1, N + 1) if unmet[k - 1].any()}
+    times = state.time + ctrl.model.period * np.arange(1, N + 1)
+    centres, _ = zones.at(times)
+    for k in range(1, N + 1):
+        if not unmet[k - 1].any():
+            continue
+        b = blocks[f"curb@{k}"]
+        if mode == "speed":  # |c_dot_x|, |c_dot_y| <= 0.2 at t_k
+            np.testing.assert_allclose(b.A, np.vstack([maps[0][0][k], maps[1][0][k]]))
+            np.testing.assert_allclose(b.upper, 0.2 - np.array([maps[0][1][k], maps[1][1][k]]))
+            np.testing.assert_allclose(b.lower, -0.2 - np.array([maps[0][1][k], maps[1][1][k]]))
+            continue
+        people = np.nonzero(unmet[k - 1])[0]
+        assert b.rows == people.size
+        n = pred[k] - centres[k - 1, people]
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        # n^T c_dot_k >= -0.2: the CoM approaches each such person at 0.2 m/s at most
+        np.testing.assert_allclose(b.A, n[:, :1] * maps[0][0][k] + n[:, 1:] * maps[1][0][k], atol=1e-12)
+        np.testing.assert_allclose(b.lower, -0.2 - n[:, 0] * maps[0][1][k] - n[:, 1] * maps[1][1][k], atol=1e-12)
+        assert np.all(b.upper == np.inf)
+
+
+def test_no_curb_without_unmet_rows_and_then_exactly_mpc_ttd():
+    state = Plant(ROBOT, preset("fine")).initial_state()
+    far = DangerZones(0.0, np.array([[9.0, 3.0]]), np.array([[-0.5, 0.0]]), np.array([0.5]), np.array([0.0]),
+                      np.arange(1))
+    ctrl = make_controller("mpc_ttd_curb")
+    blocks, _, _ = ctrl.model.blocks(state, far, np.array([0.5, 0.0]), ctrl.predicted_com(state, np.array([0.5, 0.0])),
+                                     names=("curb",))
+    assert blocks == {}
+    curb = closed_loop(make_controller("mpc_ttd_curb"), "fine", seconds=3.0)
+    ttd = closed_loop(make_controller("mpc_ttd"), "fine", seconds=3.0)
+    for a, b in zip(curb.states, ttd.states, strict=True):
+        np.testing.assert_array_equal(a.com, b.com)
+
+
+def test_curb_hierarchy_and_options():
+    levels = time_to_danger_curb(3).expand(3)
+    assert levels == (("walking", "stop"), ("collision@1",), ("curb@1",), ("collision@2",), ("curb@2",),
+                      ("collision@3",), ("curb@3",), ("objectives",))
+    assert strategy("mpc_ttd_curb").options["curb_speed"] == 0.1
+    with pytest.raises(ConfigError, match="curb_mode"):
+        MPCController(time_to_danger_curb, curb_mode="fast")
+    with pytest.raises(ConfigError, match="curb_speed"):
+        MPCController(time_to_danger_curb, curb_speed=float("nan"))
