@@ -21,8 +21,8 @@ Bad arguments exit with status 2 and a one-line message (no traceback); an inter
 from __future__ import annotations
 
 import argparse
-import math
 import importlib
+import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path

@@ -38,7 +38,14 @@ from typing import Any
 
 import pandas as pd
 
-from evaluation.episode import ENV_ID, _controller_of, merged_env_kwargs, policy_name, resolve_policy, run_episode
+from evaluation.episode import (
+    ENV_ID,
+    _controller_of,
+    merged_env_kwargs,
+    policy_name,
+    resolve_policy,
+    run_episode,
+)
 from evaluation.errors import EvaluationError, StorageError, WorkerDiedError
 from evaluation.lock import DirectoryLock
 from evaluation.results import SCHEMA, ResultStore, key_of, load_results, rows_to_frame, sort_results
