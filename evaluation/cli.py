@@ -175,6 +175,11 @@ def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
              "(it runs to --max-time through every contact: contact count, total contact time, worst "
              "closing speed per episode)",
     )
+    parser.add_argument(
+        "--store-trajectories", action="store_true",
+        help="also store every episode's trajectory (compressed arrays: robot, true people, zones, actions, "
+             "TTD, flags) under OUT/trajectories/<policy>/<scenario>.npz, for ttd-gym render --from OUT",
+    )
     _crowd_arguments(parser)
     parser.add_argument("--executor", default="local", help="local (default), ray or serial")
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
@@ -239,6 +244,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         env_kwargs=env_kwargs,
         after_contact=after_contact,
+        store_trajectories=args.store_trajectories,
         metadata={
             "crowds_per_condition": args.crowds_per_condition,
             "base_seed": args.seed,
@@ -297,8 +303,45 @@ def _build_render(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument("--max-time", type=_floats, default=None, help="episode length [s] (default 20)")
     _crowd_arguments(parser)
     parser.add_argument("--fps", type=_floats, default=None, help="frames per second (default: real time)")
+    parser.add_argument("--from", dest="from_dir", default=None, metavar="DIR",
+                        help="draw a stored episode of this evaluation directory (ttd-gym evaluate "
+                             "--store-trajectories) instead of running one; with --episode")
+    parser.add_argument("--episode", default=None, metavar="POLICY/SCENARIO",
+                        help="the stored episode to draw, e.g. mpc_ttd/z16-p0.150-v0.050-k0003-s...")
     parser.add_argument("--out", required=True, help="output file, .gif or .mp4")
     return _render
+
+
+def _stored_frames(directory: str, episode: str | None) -> tuple[list, dict]:
+    """The frames of a stored episode (``render --from DIR --episode POLICY/SCENARIO``)."""
+    import numpy as np
+
+    from evaluation.trajectories import load_trajectory, scenes, trajectory_path
+    from ttd_gym.rendering import CrowdRenderer
+
+    if episode is None:
+        raise ConfigError("--from needs --episode POLICY/SCENARIO (the stored episode to draw)")
+    policy, slash, scenario = episode.rpartition("/")
+    if not slash or not policy or not scenario:
+        raise ConfigError(f"--episode must be POLICY/SCENARIO, e.g. mpc_ttd/z16-p0.150-...; got {episode!r}")
+    path = trajectory_path(directory, policy, scenario)
+    if not path.exists():
+        stored = sorted(p.relative_to(Path(directory) / "trajectories").with_suffix("").as_posix()
+                        for p in (Path(directory) / "trajectories").glob("*/*.npz"))
+        hint = f" (stored: {', '.join(stored[:3])}{', ...' if len(stored) > 3 else ''})" if stored else \
+            " (none stored there: evaluate with --store-trajectories)"
+        raise ConfigError(f"no stored episode {episode!r} in {directory}{hint}")
+    trajectory = load_trajectory(path)
+    renderer = CrowdRenderer()
+    try:
+        frames = [renderer.draw(scene) for scene in scenes(trajectory)]
+    finally:
+        renderer.close()
+    meta = trajectory["meta"]
+    collided = bool(trajectory["collision"].any())
+    first = float(trajectory["time"][int(np.argmax(trajectory["collision"]))]) if collided else math.nan
+    return frames, {"policy": meta["policy"], "preset": meta["preset"], "collided": collided,
+                    "time": float(trajectory["time"][-1]), "first": first}
 
 
 def _render(args: argparse.Namespace) -> int:
@@ -319,13 +362,22 @@ def _render(args: argparse.Namespace) -> int:
             importlib.import_module("imageio_ffmpeg")
         except ImportError:
             raise ConfigError("writing .mp4 needs imageio-ffmpeg (pip install imageio-ffmpeg); or use .gif") from None
-    if args.seed < 0:
-        raise ConfigError(f"--seed must be >= 0, got {args.seed}")
-    scenario = Scenario(args.crowd_size, args.position_error, args.velocity_error, 0, args.seed)
-    frames: list[np.ndarray] = []
-    env_kwargs = {} if args.max_time is None else {"max_time": args.max_time}
-    env_kwargs.update(_crowd_kwargs(args))
-    row = run_episode(args.policy, scenario, preset, env_kwargs, frame_sink=frames.append)
+    if args.from_dir is None and args.episode is not None:
+        raise ConfigError("--episode draws a stored episode: give its evaluation directory with --from DIR")
+    if args.from_dir is not None:
+        frames, stored = _stored_frames(args.from_dir, args.episode)
+        preset = check_choice("the stored episode's preset", stored["preset"], ttd_gym.preset_names())
+        outcome = (f"first contact in the step ending at {stored['first']:.2f} s" if stored["collided"]
+                   else f"no collision in {stored['time']:.1f} s")
+        row = None
+    else:
+        if args.seed < 0:
+            raise ConfigError(f"--seed must be >= 0, got {args.seed}")
+        scenario = Scenario(args.crowd_size, args.position_error, args.velocity_error, 0, args.seed)
+        frames = []
+        env_kwargs = {} if args.max_time is None else {"max_time": args.max_time}
+        env_kwargs.update(_crowd_kwargs(args))
+        row = run_episode(args.policy, scenario, preset, env_kwargs, frame_sink=frames.append)
     fps = args.fps if args.fps is not None else 1.0 / ttd_gym.preset(preset).period
     if fps <= 0:
         raise ConfigError(f"--fps must be > 0, got {args.fps}")
@@ -337,12 +389,13 @@ def _render(args: argparse.Namespace) -> int:
         iio.imwrite(out, stack, duration=1000.0 / fps, loop=0)
     else:
         iio.imwrite(out, stack, fps=fps)
-    outcome = (
-        f"collision at {row['collision_time']:.2f} s, {row['relative_velocity']:.2f} m/s"
-        if row["collided"]
-        else f"no collision in {row['duration']:.1f} s"
-    )
-    print(f"{out}: {len(frames)} frames; {row['policy']}: {outcome}")
+    if row is not None:
+        outcome = (
+            f"collision at {row['collision_time']:.2f} s, {row['relative_velocity']:.2f} m/s"
+            if row["collided"]
+            else f"no collision in {row['duration']:.1f} s"
+        )
+    print(f"{out}: {len(frames)} frames; {row['policy'] if row is not None else stored['policy']}: {outcome}")
     return 0
 
 

@@ -184,6 +184,7 @@ def run_episode(
     controller: str | None = None,
     name: str | None = None,
     frame_sink: Callable[[np.ndarray], Any] | None = None,
+    trajectory_path: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Run ``policy_spec`` on ``scenario`` until the first collision or the time limit.
 
@@ -198,7 +199,8 @@ def run_episode(
     Returns one row with the columns of :data:`evaluation.results.COLUMNS`. ``env_kwargs`` are
     extra keyword arguments of the environment (e.g. ``max_time``); ``name`` overrides the
     policy's recorded name; ``frame_sink``, if given, receives the ``rgb_array`` frame after the
-    reset and after every step. The TTD statistics cap every step's TTD (``inf`` included) at the MPC
+    reset and after every step; ``trajectory_path``, if given, is where the episode's trajectory is
+    saved (:mod:`evaluation.trajectories`). The TTD statistics cap every step's TTD (``inf`` included) at the MPC
     horizon ``N T`` of the preset, the longest TTD a plan can certify. ``duration`` ends at the
     first contact (``collision_time``) or at the last step; ``distance_walked`` is the CoM path
     sampled every step (up to the end of the step in which the contact happened). The people's
@@ -238,6 +240,15 @@ def run_episode(
         if callable(reset):
             reset(seed=scenario.seed)
         obs, info = env.reset(seed=scenario.seed)
+        recorder = None
+        if trajectory_path is not None:
+            from evaluation.trajectories import TrajectoryRecorder
+
+            recorder = TrajectoryRecorder({
+                "policy": name if name is not None else policy_name(policy), "scenario": scenario.id,
+                "preset": preset, "horizon_time": horizon,
+            })
+            recorder.record(env.unwrapped, info, None)
         if frame_sink is not None:
             frame_sink(env.render())
         t0 = float(info.get("time", 0.0))
@@ -263,6 +274,8 @@ def run_episode(
             episode_start = np.zeros((1,), dtype=bool)
             obs, _reward, terminated, truncated, info = env.step(action)
             steps += 1
+            if recorder is not None:
+                recorder.record(env.unwrapped, info, action)
             if frame_sink is not None:
                 frame_sink(env.render())
             com = np.asarray(info["com"], dtype=float)
@@ -288,6 +301,8 @@ def run_episode(
         env.close()
         crowd_model = str(getattr(env.unwrapped, "crowd_model", "blind"))
         burden = env.unwrapped.people_burden() if hasattr(env.unwrapped, "people_burden") else None
+    if recorder is not None:
+        recorder.save(trajectory_path)  # type: ignore[arg-type]
     if after_contact == "stop":
         collided = bool(info.get("collision", False))
         # The episode stops at the first contact; without one, at the end of the last step.

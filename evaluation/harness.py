@@ -87,6 +87,7 @@ class Task:
     scenario: Scenario
     preset: str
     settings: str = ""
+    trajectory: str = ""  # where to store the episode's trajectory ("" = not stored)
 
     @property
     def key(self) -> tuple[str, str, str, str]:
@@ -108,7 +109,8 @@ def _run_task(
     controller: str | None,
 ) -> dict:
     """Run one task (in a worker) and check that the row is the one asked for."""
-    row = runner(task.spec, task.scenario, task.preset, env_kwargs, controller=controller, name=task.name)
+    extra = {"trajectory_path": task.trajectory} if task.trajectory else {}
+    row = runner(task.spec, task.scenario, task.preset, env_kwargs, controller=controller, name=task.name, **extra)
     missing = [c for c in _RUNNER_COLUMNS if c not in row]
     if missing:
         raise ConfigError(f"the episode runner returned a row without columns {missing}")
@@ -481,6 +483,7 @@ def evaluate(
     metadata: Mapping[str, Any] | None = None,
     runner: Runner = run_episode,
     after_contact: str = "stop",
+    store_trajectories: bool = False,
 ) -> pd.DataFrame:
     """Run every policy on every scenario; one row per (policy, scenario), sorted by key.
 
@@ -507,6 +510,10 @@ def evaluate(
             rows count the contacts, their total time and the worst closing speed). Continue is the
             env argument ``continue_after_collision=True``, so its rows carry other settings than
             stop rows and never mix with them in one directory.
+        store_trajectories: also write each episode run to
+            ``out/trajectories/<policy>/<scenario id>.npz`` (:mod:`evaluation.trajectories`; needs
+            ``out``; episodes resumed from an earlier run are not re-run, so have none unless that
+            run stored them; the runner must accept ``trajectory_path``).
 
     Returns:
         The rows of these (policy, preset, scenario, settings) keys, in the order of
@@ -547,6 +554,10 @@ def evaluate(
     out_path = Path(out) if out is not None else None
     if out_path is not None:
         _check_out(out_path)
+    if not isinstance(store_trajectories, bool):
+        raise ConfigError(f"store_trajectories must be True or False, got {store_trajectories!r}")
+    if store_trajectories and out_path is None:
+        raise ConfigError("store_trajectories=True needs an out directory to store them in")
     metadata = dict(metadata or {})
     base_seed = metadata.get("base_seed")
     pairs = policy_labels(policies)
@@ -561,7 +572,15 @@ def evaluate(
         settings[(name, preset)] = (digest(description), description)
     if runner is run_episode:
         _check_env_kwargs(env_kwargs, preset, controllers)
-    tasks = [Task(name, spec, s, preset, settings[(name, preset)][0]) for name, spec in pairs for s in scenarios]
+    def where(name: str, scenario: Scenario) -> str:
+        if not store_trajectories:
+            return ""
+        from evaluation.trajectories import trajectory_path
+
+        return os.fspath(trajectory_path(out_path, name, scenario.id))  # type: ignore[arg-type]
+
+    tasks = [Task(name, spec, s, preset, settings[(name, preset)][0], where(name, s))
+             for name, spec in pairs for s in scenarios]
     wanted = {t.key for t in tasks}
 
     lock = DirectoryLock(out_path) if out_path is not None else None

@@ -25,8 +25,8 @@ from ttd_gym.zones import DangerZones
 __all__ = ["CURB_MODES", "MPCController", "RETRY_OPTIONS"]
 
 #: What block ``"curb"`` bounds (MPC_TTD_CURB): the CoM's speed towards each person whose collision
-#: row is unmet, or both components of its velocity.
-CURB_MODES: tuple[str, ...] = ("towards", "speed")
+#: row is unmet, the closing speed with that person, or both components of the CoM's velocity.
+CURB_MODES: tuple[str, ...] = ("towards", "closing", "speed")
 
 #: Options of the cascade when it re-solves a problem DAQP failed on inside the control loop: the
 #: kept bands widened 1e-10 and no face polish, the settings the committed results (results/)

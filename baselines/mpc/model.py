@@ -530,6 +530,8 @@ class MPCModel:
             ni = normal[unmet]
             A = ni[:, :1] * vmx[k] + ni[:, 1:] * vmy[k]  # n^T c_dot_k, affine part
             lower = -self.curb_speed - ni[:, 0] * vcx[k] - ni[:, 1] * vcy[k]
+            if self.curb_mode == "closing":  # -n^T (c_dot_k - z_hat_dot) <= curb_speed
+                lower = lower + np.einsum("pa,pa->p", ni, terms.zones.velocities[unmet])
             out[f"curb@{k}"] = Block(A, lower, np.full(int(unmet.sum()), np.inf))
         return out
 
