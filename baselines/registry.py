@@ -142,5 +142,5 @@ register_strategy(Strategy(
     "MPC_PFS: passive friendly safety (MPC_PS, at rest where each person could have stopped)"))
 register_strategy(Strategy(
     "mpc_ttd_curb", time_to_danger_curb,
-    "MPC_TTD_CURB: MPC_TTD with the speed towards a person curbed where its collision row is unmet",
-    {"curb_speed": 0.1}))
+    "MPC_TTD_CURB: MPC_TTD with the CoM's speed curbed at the instants where a collision row is unmet",
+    {"curb_mode": "speed", "curb_speed": 0.1}))

@@ -32,6 +32,7 @@ def mpc_pfs(**kwargs: Any) -> MPCController:
 
 
 def mpc_ttd_curb(**kwargs: Any) -> MPCController:
-    """MPC_TTD_CURB: MPC_TTD with the CoM's speed towards a person bounded by ``curb_speed``
-    (0.1 m/s) at the instants where the followed plan violates that person's collision row."""
+    """MPC_TTD_CURB: MPC_TTD with both components of the CoM's velocity bounded by ``curb_speed``
+    (0.1 m/s; ``curb_mode="speed"``) at the instants where the followed plan violates a collision
+    row, each such curb just below that instant's collision level."""
     return make_controller("mpc_ttd_curb", **kwargs)

@@ -33,7 +33,7 @@ def _unmet(ctrl, state, zones, pred):
     return gap < ROBOT.radius + radii + ctrl.model.collision_margin
 
 
-@pytest.mark.parametrize("mode", ["towards", "speed"])
+@pytest.mark.parametrize("mode", ["towards", "closing", "speed"])
 def test_curb_rows_exist_exactly_at_the_unmet_instants_and_people(mode):
     ctrl = make_controller("mpc_ttd_curb", curb_mode=mode, curb_speed=0.2)
     state = Plant(ROBOT, preset("fine")).initial_state()
@@ -61,9 +61,12 @@ def test_curb_rows_exist_exactly_at_the_unmet_instants_and_people(mode):
         assert b.rows == people.size
         n = pred[k] - centres[k - 1, people]
         n /= np.linalg.norm(n, axis=1, keepdims=True)
-        # n^T c_dot_k >= -0.2: the CoM approaches each such person at 0.2 m/s at most
+        # n^T c_dot_k >= -0.2: the CoM approaches each such person at 0.2 m/s at most ("closing": the
+        # robot and the person close in at 0.2 m/s at most, n^T (c_dot_k - z_hat_dot) >= -0.2)
+        shift = np.einsum("pa,pa->p", n, zones.velocities[people]) if mode == "closing" else 0.0
         np.testing.assert_allclose(b.A, n[:, :1] * maps[0][0][k] + n[:, 1:] * maps[1][0][k], atol=1e-12)
-        np.testing.assert_allclose(b.lower, -0.2 - n[:, 0] * maps[0][1][k] - n[:, 1] * maps[1][1][k], atol=1e-12)
+        np.testing.assert_allclose(b.lower, -0.2 + shift - n[:, 0] * maps[0][1][k] - n[:, 1] * maps[1][1][k],
+                                   atol=1e-12)
         assert np.all(b.upper == np.inf)
 
 
@@ -85,7 +88,7 @@ def test_curb_hierarchy_and_options():
     levels = time_to_danger_curb(3).expand(3)
     assert levels == (("walking", "stop"), ("collision@1",), ("curb@1",), ("collision@2",), ("curb@2",),
                       ("collision@3",), ("curb@3",), ("objectives",))
-    assert strategy("mpc_ttd_curb").options["curb_speed"] == 0.1
+    assert dict(strategy("mpc_ttd_curb").options) == {"curb_mode": "speed", "curb_speed": 0.1}
     with pytest.raises(ConfigError, match="curb_mode"):
         MPCController(time_to_danger_curb, curb_mode="fast")
     with pytest.raises(ConfigError, match="curb_speed"):

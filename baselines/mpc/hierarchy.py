@@ -117,8 +117,8 @@ def time_to_danger(horizon: int) -> Hierarchy:
 
 def time_to_danger_curb(horizon: int) -> Hierarchy:
     """MPC_TTD_CURB: MPC_TTD with, right below each instant's collision level, the curb of that
-    instant (block ``"curb@k"``: the CoM's speed towards each person whose collision row the
-    followed plan violates there, bounded by ``curb_speed``).
+    instant (block ``"curb@k"``, present only where the followed plan violates a collision row
+    there: the CoM's velocity bounded by ``curb_speed``, see ``MPCModel.block_curb``).
 
     (W) + (S); (C) at t_{i+1}; curb at t_{i+1}; ...; (C) at t_{i+N}; curb at t_{i+N}; objectives.
     Where the followed plan meets every collision row the curb has no row and the hierarchy is
