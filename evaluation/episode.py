@@ -2,7 +2,8 @@
 
 Policy specifications (``policy_spec``) accepted everywhere in :mod:`evaluation`:
 
-* a name in ``baselines.names()`` (``"mpc_ps"``, ``"mpc_ttd"``): ``baselines.make(name)``;
+* a name in ``baselines.names()`` (the strategy registry: ``"mpc_ps"``, ``"mpc_ttd"``, ...), or
+  ``"<name>@<speed>"`` for that strategy at another reference speed: ``baselines.make(name)``;
 * a path to a saved model, a ``.zip`` file or a directory: ``agents.load(path)`` (safe: nothing
   is unpickled); :class:`TrustedModel` ``(path)`` loads it with ``trust=True`` (full unpickling,
   ``ttd-gym evaluate --trust-model``);
