@@ -38,7 +38,14 @@ from typing import Any
 
 import pandas as pd
 
-from evaluation.episode import ENV_ID, _controller_of, policy_name, resolve_policy, run_episode
+from evaluation.episode import (
+    ENV_ID,
+    _controller_of,
+    merged_env_kwargs,
+    policy_name,
+    resolve_policy,
+    run_episode,
+)
 from evaluation.errors import EvaluationError, StorageError, WorkerDiedError
 from evaluation.lock import DirectoryLock
 from evaluation.results import SCHEMA, ResultStore, key_of, load_results, rows_to_frame, sort_results
@@ -47,9 +54,11 @@ from evaluation.settings import digest, episode_settings, policy_identity, stand
 from ttd_gym.errors import ConfigError
 from ttd_gym.validation import check_choice, check_int
 
-__all__ = ["EXECUTORS", "EpisodeError", "Task", "evaluate", "policy_labels", "write_run_json"]
+__all__ = ["AFTER_CONTACT", "EXECUTORS", "EpisodeError", "Task", "evaluate", "policy_labels", "write_run_json"]
 
 EXECUTORS: tuple[str, ...] = ("local", "ray", "serial")
+#: What an episode does at a contact: ``"stop"`` (the paper's protocol) or ``"continue"``.
+AFTER_CONTACT: tuple[str, ...] = ("stop", "continue")
 
 #: ``runner(policy_spec, scenario, preset, env_kwargs, *, controller, name) -> row``
 Runner = Callable[..., dict]
@@ -78,6 +87,7 @@ class Task:
     scenario: Scenario
     preset: str
     settings: str = ""
+    trajectory: str = ""  # where to store the episode's trajectory ("" = not stored)
 
     @property
     def key(self) -> tuple[str, str, str, str]:
@@ -99,7 +109,8 @@ def _run_task(
     controller: str | None,
 ) -> dict:
     """Run one task (in a worker) and check that the row is the one asked for."""
-    row = runner(task.spec, task.scenario, task.preset, env_kwargs, controller=controller, name=task.name)
+    extra = {"trajectory_path": task.trajectory} if task.trajectory else {}
+    row = runner(task.spec, task.scenario, task.preset, env_kwargs, controller=controller, name=task.name, **extra)
     missing = [c for c in _RUNNER_COLUMNS if c not in row]
     if missing:
         raise ConfigError(f"the episode runner returned a row without columns {missing}")
@@ -471,6 +482,8 @@ def evaluate(
     controller: str | None = None,
     metadata: Mapping[str, Any] | None = None,
     runner: Runner = run_episode,
+    after_contact: str = "stop",
+    store_trajectories: bool = False,
 ) -> pd.DataFrame:
     """Run every policy on every scenario; one row per (policy, scenario), sorted by key.
 
@@ -492,6 +505,15 @@ def evaluate(
             ``base_seed`` entry is also part of the episodes' settings.
         runner: the function that runs one episode (default :func:`run_episode`); it must be
             picklable for the ``local`` and ``ray`` executors.
+        after_contact: ``"stop"`` (default: an episode ends at its first contact, the paper's
+            protocol) or ``"continue"`` (it runs to the time limit through every contact, and the
+            rows count the contacts, their total time and the worst closing speed). Continue is the
+            env argument ``continue_after_collision=True``, so its rows carry other settings than
+            stop rows and never mix with them in one directory.
+        store_trajectories: also write each episode run to
+            ``out/trajectories/<policy>/<scenario id>.npz`` (:mod:`evaluation.trajectories`; needs
+            ``out``; episodes resumed from an earlier run are not re-run, so have none unless that
+            run stored them; the runner must accept ``trajectory_path``).
 
     Returns:
         The rows of these (policy, preset, scenario, settings) keys, in the order of
@@ -522,9 +544,20 @@ def evaluate(
     if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
         raise ConfigError(f"env_kwargs must be a dict or None, got {env_kwargs!r}")
     env_kwargs = dict(env_kwargs or {})
+    after_contact = check_choice("after_contact", after_contact, AFTER_CONTACT)
+    if "continue_after_collision" in env_kwargs:
+        raise ConfigError(
+            "env_kwargs must not set 'continue_after_collision': pass after_contact='continue' (or 'stop')"
+        )
+    if after_contact == "continue":
+        env_kwargs["continue_after_collision"] = True
     out_path = Path(out) if out is not None else None
     if out_path is not None:
         _check_out(out_path)
+    if not isinstance(store_trajectories, bool):
+        raise ConfigError(f"store_trajectories must be True or False, got {store_trajectories!r}")
+    if store_trajectories and out_path is None:
+        raise ConfigError("store_trajectories=True needs an out directory to store them in")
     metadata = dict(metadata or {})
     base_seed = metadata.get("base_seed")
     pairs = policy_labels(policies)
@@ -534,11 +567,20 @@ def evaluate(
         policy = resolve_policy(spec)
         runs_on = _controller_of(policy, controller)
         controllers.add(runs_on)
-        description = episode_settings(policy_identity(spec, policy), runs_on, env_kwargs, base_seed)
+        description = episode_settings(policy_identity(spec, policy), runs_on, merged_env_kwargs(policy, env_kwargs),
+                                       base_seed)
         settings[(name, preset)] = (digest(description), description)
     if runner is run_episode:
         _check_env_kwargs(env_kwargs, preset, controllers)
-    tasks = [Task(name, spec, s, preset, settings[(name, preset)][0]) for name, spec in pairs for s in scenarios]
+    def where(name: str, scenario: Scenario) -> str:
+        if not store_trajectories:
+            return ""
+        from evaluation.trajectories import trajectory_path
+
+        return os.fspath(trajectory_path(out_path, name, scenario.id))  # type: ignore[arg-type]
+
+    tasks = [Task(name, spec, s, preset, settings[(name, preset)][0], where(name, s))
+             for name, spec in pairs for s in scenarios]
     wanted = {t.key for t in tasks}
 
     lock = DirectoryLock(out_path) if out_path is not None else None

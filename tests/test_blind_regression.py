@@ -56,6 +56,14 @@ def test_committed_results_fine_rows_are_reproduced(policy, scenario):
         if column == "min_distance":  # the exact clearance: never above the sampled one, by micrometres
             assert old - MIN_DISTANCE_DROP <= value <= old + ATOL + RTOL * abs(old), (column, old, value)
             continue
+        if column == "progress_speed" and math.isnan(old):
+            assert 0.0 < value <= new["mean_speed"]  # not recorded in results/fine
+            continue
+        if column in ("contact_count", "worst_closing_speed") and math.isnan(old):
+            # not recorded in results/fine; in stop mode they repeat the first contact's columns
+            assert value == (1.0 if new["collided"] else 0.0) if column == "contact_count" else (
+                math.isnan(value) if not new["collided"] else value == new["normal_speed"]), column
+            continue
         if isinstance(value, float) and not isinstance(value, bool):
             if math.isnan(old):
                 assert math.isnan(value), column

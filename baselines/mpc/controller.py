@@ -19,10 +19,14 @@ from ttd_gym.robot.gait import Gait, Support
 from ttd_gym.robot.lipm import LIPMTrajectory
 from ttd_gym.robot.plan import Plan
 from ttd_gym.robot.plant import RobotState
-from ttd_gym.validation import check_nonnegative, check_positive
+from ttd_gym.validation import check_choice, check_nonnegative, check_positive
 from ttd_gym.zones import DangerZones
 
-__all__ = ["MPCController", "RETRY_OPTIONS"]
+__all__ = ["CURB_MODES", "MPCController", "RETRY_OPTIONS"]
+
+#: What block ``"curb"`` bounds (MPC_TTD_CURB): the CoM's speed towards each person whose collision
+#: row is unmet, the closing speed with that person, or both components of the CoM's velocity.
+CURB_MODES: tuple[str, ...] = ("towards", "closing", "speed")
 
 #: Options of the cascade when it re-solves a problem DAQP failed on inside the control loop: the
 #: kept bands widened 1e-10 and no face polish, the settings the committed results (results/)
@@ -68,6 +72,8 @@ class MPCController:
         rest_speed: float = 0.05,
         reaction_time: float = 0.5,
         braking: float = 1.0,
+        curb_speed: float = 0.1,
+        curb_mode: str = "towards",
         tolerance: float = 1e-3,
     ) -> None:
         from baselines.lexls import backends
@@ -94,6 +100,8 @@ class MPCController:
         self.rest_speed = check_positive("rest_speed", rest_speed)
         self.reaction_time = check_nonnegative("reaction_time", reaction_time)
         self.braking = check_positive("braking", braking)
+        self.curb_speed = check_nonnegative("curb_speed", curb_speed)
+        self.curb_mode = check_choice("curb_mode", curb_mode, CURB_MODES)
         self.name = hierarchy.name if isinstance(hierarchy, Hierarchy) else hierarchy(1).name
         self._model: MPCModel | None = None
         self._plan: Plan | None = None
@@ -112,11 +120,14 @@ class MPCController:
             rest_speed=self.rest_speed,
             reaction_time=self.reaction_time,
             braking=self.braking,
+            curb_speed=self.curb_speed,
+            curb_mode=self.curb_mode,
         )
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)
         self._levels = self.hierarchy.expand(discretisation.horizon)
-        self._friendly = any("friendly" in level for level in self._levels)  # build it only if used
+        # only the blocks the hierarchy names are built at each step
+        self._block_names = tuple(dict.fromkeys(name for level in self._levels for name in level))
         self.level_names = self.hierarchy.level_names(discretisation.horizon)
         self.reset()
 
@@ -161,7 +172,7 @@ class MPCController:
         """The lexicographic problem at this instant, the hierarchy level of each problem level."""
         blocks, support, layout = self.model.blocks(
             state, zones, reference_velocity, self.predicted_com(state, reference_velocity),
-            friendly=self._friendly,
+            names=self._block_names,
         )
         levels: list[Level] = []
         index: list[int] = []
