@@ -15,7 +15,8 @@ from evaluation.scenarios import Scenario
 from evaluation.settings import digest, episode_settings
 
 ROOT = Path(__file__).resolve().parent.parent
-FINE = ROOT / "results" / "fine" / "episodes.csv"
+FINE = ROOT / "results" / "fine_daqp" / "episodes.csv"  # made with DAQP, the solver of its time
+FINE_NEW = ROOT / "results" / "fine" / "episodes.csv"  # made with the exact sequential solver
 
 # Three of the shortest committed episodes (47-48 steps), both strategies, with perception errors.
 ROWS = [
@@ -35,7 +36,7 @@ RTOL, ATOL = 1e-8, 1e-9
 MIN_DISTANCE_DROP = 1e-4  # [m]
 
 
-@pytest.mark.skipif(not FINE.exists(), reason="results/fine is not in this checkout")
+@pytest.mark.skipif(not FINE.exists(), reason="results/fine_daqp is not in this checkout")
 @pytest.mark.parametrize("policy, scenario", ROWS)
 def test_committed_results_fine_rows_are_reproduced(policy, scenario):
     table = load_results(FINE)
@@ -43,7 +44,7 @@ def test_committed_results_fine_rows_are_reproduced(policy, scenario):
     s = Scenario(int(row["crowd_size"]), float(row["position_error"]), float(row["velocity_error"]),
                  int(row["crowd_index"]), int(row["seed"]))
     assert s.id == scenario
-    # results/fine was made with the MPC's earlier default solver, DAQP
+    # results/fine_daqp was made with the MPC's earlier default solver, DAQP
     new = run_episode(policy, s, "fine", {"controller_options": {"solver": "daqp"}})
     assert row["crowd_model"] == new["crowd_model"] == "blind"
     for column, value in new.items():
@@ -96,7 +97,7 @@ def test_blind_settings_digest_is_unchanged_and_reactive_models_enter_it():
     assert len({digest(orca), digest(half), digest(sf), digest(episode_settings(identity, "mpc_ps", {}, 0))}) == 4
 
 
-@pytest.mark.skipif(not FINE.exists(), reason="results/fine is not in this checkout")
+@pytest.mark.skipif(not FINE.exists(), reason="results/fine_daqp is not in this checkout")
 def test_old_result_files_load_with_the_new_columns_defaults():
     table = load_results(FINE)
     assert (table["crowd_model"] == "blind").all()
@@ -132,3 +133,26 @@ def test_cli_runs_a_reactive_crowd_and_reports_the_burden(tmp_path):
     report = (out / "report.md").read_text()
     assert "The people's burden" in report and "`social_force`" in report
     assert "'crowd_model': 'social_force'" in report  # the environment arguments line
+
+
+@pytest.mark.skipif(not FINE_NEW.exists(), reason="results/fine is not in this checkout")
+@pytest.mark.parametrize("policy, scenario", [r for r in ROWS if int(r[1].split("-k")[1][:4]) < 20])
+def test_committed_results_fine_rows_of_the_exact_solver_are_reproduced(policy, scenario):
+    """results/fine (the default solver): the same rows re-run with the default settings."""
+    table = load_results(FINE_NEW)
+    row = table[(table["policy"] == policy) & (table["scenario"] == scenario)].iloc[0].to_dict()
+    s = Scenario(int(row["crowd_size"]), float(row["position_error"]), float(row["velocity_error"]),
+                 int(row["crowd_index"]), int(row["seed"]))
+    new = run_episode(policy, s, "fine")
+    assert row["settings"] == digest(episode_settings({"baseline": policy}, policy, {}, 0))
+    for column, value in new.items():
+        if column == "wall_time":
+            continue
+        old = row[column]
+        if isinstance(value, float) and not isinstance(value, bool):
+            if math.isnan(old):
+                assert math.isnan(value), column
+            else:
+                assert math.isclose(value, old, rel_tol=RTOL, abs_tol=ATOL), (column, old, value)
+        else:
+            assert value == old, (column, old, value)

@@ -128,5 +128,5 @@ def test_contact_summary_and_old_files():
 def test_committed_results_without_the_contact_columns_load():
     from pathlib import Path
 
-    df = load_results(Path(__file__).resolve().parent.parent / "results" / "fine")
+    df = load_results(Path(__file__).resolve().parent.parent / "results" / "fine_daqp")
     assert (df["after_contact"] == "stop").all() and df["contact_count"].isna().all()

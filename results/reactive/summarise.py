@@ -1,7 +1,7 @@
 """Summarise results/reactive from its saved results only: ``python results/reactive/summarise.py``.
 
 For each crowd model directory (``orca/``, ``social_force/``) and for the blind crowd (the committed
-``results/fine`` rows of the *same scenarios*, same seeds), prints a Markdown table: episodes,
+``results/fine_daqp`` (the DAQP run, formerly ``results/fine``) rows of the *same scenarios*, same seeds), prints a Markdown table: episodes,
 collision rates of MPC_PS and MPC_TTD, MPC_TTD's relative reduction vs MPC_PS with its paired
 bootstrap 95 % interval and the exact McNemar p, collision velocities (median relative velocity and
 robot speed at contact), and the people's burden. Writes it to ``results/reactive/summary.md``.
@@ -18,7 +18,7 @@ from evaluation.metrics import mcnemar, relative_reduction
 from evaluation.results import load_results
 
 HERE = Path(__file__).resolve().parent
-FINE = HERE.parent / "fine" / "episodes.csv"
+FINE = HERE.parent / "fine_daqp" / "episodes.csv"  # the DAQP run, as when this summary was made
 
 
 def _row(label: str, df: pd.DataFrame) -> dict:
@@ -80,7 +80,7 @@ def main() -> None:
             continue
         if blind_all is not None:  # the blind crowd on exactly these crowds (same seeds)
             blind = blind_all[blind_all["scenario"].isin(set(df["scenario"]))]
-            outcome.append(_row(f"`blind` on the `{model}` crowds (results/fine)", blind))
+            outcome.append(_row(f"`blind` on the `{model}` crowds (results/fine_daqp)", blind))
             burden += _burden(f"`blind` on the `{model}` crowds", blind)
         outcome.append(_row(f"`{model}`, awareness 1", df))
         burden += _burden(f"`{model}`, awareness 1", df)
