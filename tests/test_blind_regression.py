@@ -31,6 +31,26 @@ ROWS = [
 # for bit (tests/test_env.py's hand-written loop, and docs/world.md). A behavioural change moves
 # these values by far more (a contact time by the 1e-6 s search tolerance at least).
 RTOL, ATOL = 1e-8, 1e-9
+
+
+def _committed_row(path: Path, policy: str, scenario: str) -> tuple[dict, Scenario]:
+    table = load_results(path)
+    row = table[(table["policy"] == policy) & (table["scenario"] == scenario)].iloc[0].to_dict()
+    s = Scenario(int(row["crowd_size"]), float(row["position_error"]), float(row["velocity_error"]),
+                 int(row["crowd_index"]), int(row["seed"]))
+    assert s.id == scenario
+    return row, s
+
+
+def _assert_same(column: str, old: object, value: object) -> None:
+    """Floats to RTOL/ATOL (NaN only as NaN), everything else exactly."""
+    if isinstance(value, float) and not isinstance(value, bool):
+        if math.isnan(old):  # type: ignore[arg-type]
+            assert math.isnan(value), column
+        else:
+            assert math.isclose(value, old, rel_tol=RTOL, abs_tol=ATOL), (column, old, value)  # type: ignore[arg-type]
+    else:
+        assert value == old, (column, old, value)
 # results/fine's min_distance was written with the clearance sampled every 10 ms; the exact clearance
 # (ttd_gym.geometry, 1e-9 m) is never above it and lower by micrometres on re-run rows (docs/world.md).
 MIN_DISTANCE_DROP = 1e-4  # [m]
@@ -39,11 +59,7 @@ MIN_DISTANCE_DROP = 1e-4  # [m]
 @pytest.mark.skipif(not FINE.exists(), reason="results/fine_daqp is not in this checkout")
 @pytest.mark.parametrize("policy, scenario", ROWS)
 def test_committed_results_fine_rows_are_reproduced(policy, scenario):
-    table = load_results(FINE)
-    row = table[(table["policy"] == policy) & (table["scenario"] == scenario)].iloc[0].to_dict()
-    s = Scenario(int(row["crowd_size"]), float(row["position_error"]), float(row["velocity_error"]),
-                 int(row["crowd_index"]), int(row["seed"]))
-    assert s.id == scenario
+    row, s = _committed_row(FINE, policy, scenario)
     # results/fine_daqp was made with the MPC's earlier default solver, DAQP
     new = run_episode(policy, s, "fine", {"controller_options": {"solver": "daqp"}})
     assert row["crowd_model"] == new["crowd_model"] == "blind"
@@ -65,13 +81,7 @@ def test_committed_results_fine_rows_are_reproduced(policy, scenario):
             assert value == (1.0 if new["collided"] else 0.0) if column == "contact_count" else (
                 math.isnan(value) if not new["collided"] else value == new["normal_speed"]), column
             continue
-        if isinstance(value, float) and not isinstance(value, bool):
-            if math.isnan(old):
-                assert math.isnan(value), column
-            else:
-                assert math.isclose(value, old, rel_tol=RTOL, abs_tol=ATOL), (column, old, value)
-        else:
-            assert value == old, (column, old, value)
+        _assert_same(column, old, value)
     for column in ("people_mean_deviation", "people_max_deviation", "people_mean_delay", "people_affected"):
         assert new[column] == 0  # the blind crowd carries no burden, exactly
 
@@ -139,20 +149,9 @@ def test_cli_runs_a_reactive_crowd_and_reports_the_burden(tmp_path):
 @pytest.mark.parametrize("policy, scenario", [r for r in ROWS if int(r[1].split("-k")[1][:4]) < 20])
 def test_committed_results_fine_rows_of_the_exact_solver_are_reproduced(policy, scenario):
     """results/fine (the default solver): the same rows re-run with the default settings."""
-    table = load_results(FINE_NEW)
-    row = table[(table["policy"] == policy) & (table["scenario"] == scenario)].iloc[0].to_dict()
-    s = Scenario(int(row["crowd_size"]), float(row["position_error"]), float(row["velocity_error"]),
-                 int(row["crowd_index"]), int(row["seed"]))
+    row, s = _committed_row(FINE_NEW, policy, scenario)
     new = run_episode(policy, s, "fine")
     assert row["settings"] == digest(episode_settings({"baseline": policy}, policy, {}, 0))
     for column, value in new.items():
-        if column == "wall_time":
-            continue
-        old = row[column]
-        if isinstance(value, float) and not isinstance(value, bool):
-            if math.isnan(old):
-                assert math.isnan(value), column
-            else:
-                assert math.isclose(value, old, rel_tol=RTOL, abs_tol=ATOL), (column, old, value)
-        else:
-            assert value == old, (column, old, value)
+        if column != "wall_time":
+            _assert_same(column, row[column], value)

@@ -13,8 +13,9 @@ dual, exact to rounding on a strictly convex QP) and no band widening:
    that is feasible when hard (feasibility QPs: the distance to the current point as cost).
 3. **One least-squares level.** The first level that is infeasible is solved as a QP in
    ``(y, v)``: ``min sum (w_i v_i)^2 + rho ||y||^2`` with its slacks ``v`` free and the kept rows
-   hard, re-centred (proximal point) until the step is below ``prox_tol``, then moved to the exact
-   optimum of the face quadprog reports active (``_face``).
+   hard, re-centred (proximal point) until the step is below ``prox_tol`` or ``prox_iter`` QPs;
+   a large level starts with slacks on a guessed subset of its rows and grows it by the hard
+   rows' multipliers (``_ls_level``).
 4. **Kept set without widening.** A solved level's rows are kept as
    ``[min(lower, A x*), max(upper, A x*)]`` (the optimal violation vector of a least-squares level
    is unique, so this is exactly its set of minimisers); equality rows (``lower == upper``) become
@@ -54,24 +55,22 @@ class _Infeasible(Exception):
 
 
 def _qp(P: Array, q: Array, E: Array, e: Array, G: Array, g: Array) -> tuple[Array, Array]:
-    """``min 0.5 z'Pz + q'z`` s.t. ``E z = e``, ``G z >= g``: ``(z, active rows of G)``."""
+    """``min 0.5 z'Pz + q'z`` s.t. ``E z = e``, ``G z >= g``: ``(z, multipliers of G's rows)``."""
     import quadprog  # local: importing the package must not need the solver
 
     C = np.vstack([E, G])
     b = np.concatenate([e, g])
     try:
         if b.size:
-            z, _f, _xu, _it, _lag, act = quadprog.solve_qp(P, -q, C.T, b, E.shape[0])
+            z, _f, _xu, _it, _lag, _act = quadprog.solve_qp(P, -q, C.T, b, E.shape[0])
         else:
-            z, _f, _xu, _it, _lag, act = quadprog.solve_qp(P, -q)
+            z, _f, _xu, _it, _lag, _act = quadprog.solve_qp(P, -q)
     except ValueError as exc:
         text = str(exc)
         if "inconsistent" in text:
             raise _Infeasible(text) from exc
         raise SolverError(f"quadprog failed: {text}") from exc
-    act = np.asarray(act, dtype=np.intp)
-    act = act[act > 0] - 1 - E.shape[0]
-    return np.asarray(z), act[act >= 0], np.asarray(_lag)[E.shape[0]:]
+    return np.asarray(z), np.asarray(_lag)[E.shape[0]:]
 
 
 def _two_sided(C: Array, lo: Array, up: Array) -> tuple[Array, Array, Array]:
@@ -170,7 +169,7 @@ def _hard_qp(st: _State, A: Array, lo: Array, up: Array, P: Array, q: Array) -> 
     is_eq = lo == up
     Gk, gk, _ = _two_sided(AZ[~is_eq], lo[~is_eq] - ax[~is_eq], up[~is_eq] - ax[~is_eq])
     Gh, gh = st.hard()
-    y, _, _ = _qp(P, q, AZ[is_eq], lo[is_eq] - ax[is_eq], np.vstack([Gh, Gk]), np.concatenate([gh, gk]))
+    y, _ = _qp(P, q, AZ[is_eq], lo[is_eq] - ax[is_eq], np.vstack([Gh, Gk]), np.concatenate([gh, gk]))
     return y
 
 
@@ -238,7 +237,7 @@ def _ls_level(st: _State, lev: Any, opts: dict[str, Any],
             for it in range(opts["prox_iter"]):
                 q = np.zeros(r + ms)
                 q[:r] = -2.0 * rho * centre
-                z, _active, lag = _qp(P, q, E, e, G, g)
+                z, lag = _qp(P, q, E, e, G, g)
                 solves += 1
                 step = float(np.max(np.abs(z[:r] - centre), initial=0.0))
                 centre = z[:r]
@@ -302,7 +301,10 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     Options (``OPTIONS``): ``reg`` the minimum-norm weight of the last level (relative to its
     largest squared row norm), ``rho`` the proximal weight of least-squares levels (relative),
     ``prox_iter``/``prox_tol`` their proximal-point loop, ``rank_tol`` the relative rank tolerance
-    of the null spaces, ``feas_tol`` (unused bound for reporting), ``polish`` the face step.
+    of the null spaces, ``viol_tol`` the violation a hard row's multiplier must promise to join a
+    level's soft rows, ``widen``/``max_widen`` the kept bands' rounding room and its remedy cap,
+    ``soft_rows`` the level size above which soft rows start from a guess, ``guess`` that guess
+    (``"daqp"``: DAQP's answer; ``"objective"``: the last level's optimum without the level).
 
     Raises
     ------
