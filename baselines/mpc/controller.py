@@ -10,7 +10,7 @@ import numpy as np
 
 from baselines.lexls import Level, LexError, LexProblem, solve
 from baselines.mpc.hierarchy import Hierarchy
-from baselines.mpc.model import MPCModel
+from baselines.mpc.model import Block, MPCModel
 from ttd_gym.config import Discretisation, RobotConfig, preset
 from ttd_gym.control import ControlStep
 from ttd_gym.errors import ConfigError
@@ -174,30 +174,43 @@ class MPCController:
             state, zones, reference_velocity, self.predicted_com(state, reference_velocity),
             names=self._block_names,
         )
-        levels: list[Level] = []
-        index: list[int] = []
+        # every level's blocks, in order; stacked once and checked once (not level by level: 18
+        # levels of a few rows each made the per-level copies and checks 0.6 ms a step); the
+        # levels are row slices of the stacked arrays, the same values bit for bit
+        groups: list[tuple[int, list[Block]]] = []
         for i, names in enumerate(self._levels):
             present = [blocks[name] for name in names if name in blocks and blocks[name].rows > 0]
-            if not present:
-                continue
-            weights = np.concatenate(
-                [b.weights if b.weights is not None else np.ones(b.rows) for b in present]
-            )
-            A = present[0].A if len(present) == 1 else np.vstack([b.A for b in present])
-            lower = np.concatenate([b.lower for b in present])
-            upper = np.concatenate([b.upper for b in present])
-            A = np.array(A, dtype=np.float64)
-            lower = lower.astype(np.float64)
-            upper = upper.astype(np.float64)
-            if np.isfinite(A).all() and not np.isnan(lower).any() and not np.isnan(upper).any() and \
-                    bool(np.all(lower <= upper)) and not np.any(upper == -np.inf) and \
-                    not np.any(lower == np.inf):
-                # the blocks are the model's own arrays: skip the validating constructor (1 ms a
-                # step); the same Level, bit for bit
-                levels.append(Level.trusted(A, lower, upper, weights.astype(np.float64),
-                                            self.level_names[i], len(levels)))
+            if present:
+                groups.append((i, present))
+        parts = [b for _, present in groups for b in present]
+        if not parts:
+            return LexProblem.trusted(()), [], support, layout
+        A_all = np.vstack([b.A for b in parts]).astype(np.float64, copy=False)
+        lower_all = np.concatenate([b.lower for b in parts]).astype(np.float64, copy=False)
+        upper_all = np.concatenate([b.upper for b in parts]).astype(np.float64, copy=False)
+        weights_all = np.concatenate(
+            [b.weights if b.weights is not None else np.ones(b.rows) for b in parts]
+        ).astype(np.float64, copy=False)
+        trusted = bool(
+            np.isfinite(A_all).all() and not np.isnan(lower_all).any() and not np.isnan(upper_all).any()
+            and np.all(lower_all <= upper_all) and not np.any(upper_all == -np.inf)
+            and not np.any(lower_all == np.inf)
+        )
+        levels: list[Level] = []
+        index: list[int] = []
+        start = 0
+        for i, present in groups:
+            stop = start + sum(b.rows for b in present)
+            rows = slice(start, stop)
+            start = stop
+            if trusted:
+                # the blocks are the model's own arrays: skip the validating constructor; the
+                # same Level, bit for bit
+                levels.append(Level.trusted(A_all[rows], lower_all[rows], upper_all[rows],
+                                            weights_all[rows], self.level_names[i], len(levels)))
             else:  # a non-finite state: the validating constructor names the bad row
-                levels.append(Level(A, lower, upper, weights, self.level_names[i], len(levels)))
+                levels.append(Level(A_all[rows], lower_all[rows], upper_all[rows], weights_all[rows],
+                                    self.level_names[i], len(levels)))
             index.append(i)
         return LexProblem.trusted(tuple(levels)), index, support, layout
 

@@ -450,19 +450,18 @@ class MPCModel:
         cmy, ccy = maps[1]["c"]
         pmx, pcx = maps[0]["p"]
         pmy, pcy = maps[1]["p"]
-        # the CoM's affine map (x row, y row, x constant, y constant) at each instant; in the
-        # tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T)
-        com_at = [(cmx[k], cmy[k], ccx[k], ccy[k]) for k in range(1, N + 1)]
-        com_at += [
-            (f * cmx[N] + (1.0 - f) * pmx[N], f * cmy[N] + (1.0 - f) * pmy[N],
-             f * ccx[N] + (1.0 - f) * pcx[N], f * ccy[N] + (1.0 - f) * pcy[N])
-            for f in self.settle_decay
-        ]
-        rows_A, rows_l = [], []
-        for i, (mx, my, kx, ky) in enumerate(com_at):
-            ni = normal[i]  # (P, 2)
-            rows_A.append(ni[:, :1] * mx + ni[:, 1:] * my)
-            rows_l.append(sigma[i] + np.einsum("pa,pa->p", ni, centres[i]) - ni[:, 0] * kx - ni[:, 1] * ky)
+        # the CoM's affine map (x rows, y rows, x constants, y constants) at each instant; in the
+        # tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T); all instants at once (the
+        # same element-wise arithmetic as one instant at a time)
+        F = self.settle_decay
+        mx = np.concatenate([cmx[1 : N + 1], F[:, None] * cmx[N] + (1.0 - F)[:, None] * pmx[N]])
+        my = np.concatenate([cmy[1 : N + 1], F[:, None] * cmy[N] + (1.0 - F)[:, None] * pmy[N]])
+        kx = np.concatenate([ccx[1 : N + 1], F * ccx[N] + (1.0 - F) * pcx[N]])
+        ky = np.concatenate([ccy[1 : N + 1], F * ccy[N] + (1.0 - F) * pcy[N]])
+        A3 = normal[:, :, :1] * mx[:, None, :] + normal[:, :, 1:] * my[:, None, :]  # (N+J, P, n)
+        L2 = (sigma + np.einsum("ipa,ipa->ip", normal, centres)
+              - normal[:, :, 0] * kx[:, None] - normal[:, :, 1] * ky[:, None])  # (N+J, P)
+        rows_A, rows_l = list(A3), list(L2)
         terms.collision = CollisionRows(A=rows_A, lower=rows_l, normal=normal, predicted=pred)
         return terms.collision
 
