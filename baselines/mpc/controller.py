@@ -74,6 +74,7 @@ class MPCController:
         braking: float = 1.0,
         curb_speed: float = 0.1,
         curb_mode: str = "towards",
+        curb_margin: float = 0.0,
         tolerance: float = 1e-3,
     ) -> None:
         from baselines.lexls import backends
@@ -102,6 +103,7 @@ class MPCController:
         self.braking = check_positive("braking", braking)
         self.curb_speed = check_nonnegative("curb_speed", curb_speed)
         self.curb_mode = check_choice("curb_mode", curb_mode, CURB_MODES)
+        self.curb_margin = check_nonnegative("curb_margin", curb_margin)
         self.name = hierarchy.name if isinstance(hierarchy, Hierarchy) else hierarchy(1).name
         self._model: MPCModel | None = None
         self._plan: Plan | None = None
@@ -122,6 +124,7 @@ class MPCController:
             braking=self.braking,
             curb_speed=self.curb_speed,
             curb_mode=self.curb_mode,
+            curb_margin=self.curb_margin,
         )
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)

@@ -176,8 +176,10 @@ class MPCModel:
         braking: float = 1.0,
         curb_speed: float = 0.1,
         curb_mode: str = "towards",
+        curb_margin: float = 0.0,
     ) -> None:
         self.robot = robot
+        self.curb_margin = curb_margin  # [m] a row counts as unmet for the curb below this clearance
         self.curb_speed = curb_speed  # [m/s] the bound of block "curb"
         self.curb_mode = curb_mode  # "towards": the CoM's speed towards the person; "speed": |c_dot_x|, |c_dot_y|
         self.collision_margin = collision_margin
@@ -502,7 +504,8 @@ class MPCModel:
     def block_curb(self, terms: StepTerms) -> dict[str, Block]:
         """The curb on fast collisions (MPC_TTD_CURB): at each instant ``k = 1..N``, for each
         person whose collision row (C) the followed plan (shifted: ``predicted_com``) violates
-        there, the CoM's velocity component towards that person bounded,
+        there (or meets by less than ``curb_margin``), the CoM's velocity component towards that
+        person bounded,
         ``-n_k^T c_dot_k <= curb_speed`` (``n_k`` the row's unit normal, from the zone's centre to
         the predicted CoM). Blocks ``"curb@k"`` only for the instants with such a person: where the
         followed plan meets every row there is no curb at all."""
@@ -518,7 +521,7 @@ class MPCModel:
             # the row on positions is n^T c_k >= lower + n^T (constant part of c_k), i.e.
             # n^T (c_k - z_k) >= sigma_k; the followed plan puts c_k at predicted[k]
             const = normal[:, 0] * maps[0]["c"][1][k] + normal[:, 1] * maps[1]["c"][1][k]
-            unmet = normal @ rows.predicted[k] < rows.lower[k - 1] + const
+            unmet = normal @ rows.predicted[k] < rows.lower[k - 1] + const + self.curb_margin
             if not np.any(unmet):
                 continue
             if self.curb_mode == "speed":
