@@ -24,24 +24,28 @@ def _zones() -> DangerZones:
                        np.array([0.65, 0.5, 0.5]), np.array([0.05, 0.0, 0.0]), np.arange(3))
 
 
-def _unmet(ctrl, state, zones, pred):
-    """Independently: per instant k = 1..N, the people whose (C) row the predicted CoM violates."""
+def _unmet(ctrl, state, zones, pred, margin=0.0):
+    """Independently: per instant k = 1..N, the people whose (C) row the predicted CoM violates
+    (or meets by less than ``margin``)."""
     N = ctrl.model.horizon
     times = state.time + ctrl.model.period * np.arange(1, N + 1)
     centres, radii = zones.at(times)
     gap = np.linalg.norm(pred[1 : N + 1, None, :] - centres, axis=2)
-    return gap < ROBOT.radius + radii + ctrl.model.collision_margin
+    return gap < ROBOT.radius + radii + ctrl.model.collision_margin + margin
 
 
+@pytest.mark.parametrize("margin", [0.0, 0.3])
 @pytest.mark.parametrize("mode", ["towards", "closing", "speed"])
-def test_curb_rows_exist_exactly_at_the_unmet_instants_and_people(mode):
-    ctrl = make_controller("mpc_ttd_curb", curb_mode=mode, curb_speed=0.2)
+def test_curb_rows_exist_exactly_at_the_unmet_instants_and_people(mode, margin):
+    ctrl = make_controller("mpc_ttd_curb", curb_mode=mode, curb_speed=0.2, curb_margin=margin)
     state = Plant(ROBOT, preset("fine")).initial_state()
     zones = _zones()
     vref = np.array([0.5, 0.0])
     pred = ctrl.predicted_com(state, vref)
-    unmet = _unmet(ctrl, state, zones, pred)
+    unmet = _unmet(ctrl, state, zones, pred, margin)
     assert unmet.any() and not unmet.all() and not unmet[:, 2].any()  # the test has both cases
+    if margin:  # the margin adds instants where the rows are met, but by less than it
+        assert (unmet & ~_unmet(ctrl, state, zones, pred)).any()
     blocks, _, layout = ctrl.model.blocks(state, zones, vref, pred, names=("curb",))
     maps = [ctrl.model.com_maps(state, layout, a)["v"] for a in (0, 1)]
     N = ctrl.model.horizon
@@ -93,3 +97,10 @@ def test_curb_hierarchy_and_options():
         MPCController(time_to_danger_curb, curb_mode="fast")
     with pytest.raises(ConfigError, match="curb_speed"):
         MPCController(time_to_danger_curb, curb_speed=float("nan"))
+
+
+def test_curb_margin_must_be_a_nonnegative_distance():
+    with pytest.raises(ConfigError, match="curb_margin"):
+        make_controller("mpc_ttd_curb", curb_margin=-0.1)
+    with pytest.raises(ConfigError, match="curb_margin"):
+        make_controller("mpc_ttd_curb", curb_margin=float("nan"))
