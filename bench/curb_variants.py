@@ -10,7 +10,8 @@ the median robot speed at contact, the mean progress speed, and McNemar tests ag
 and MPC_PS. Rows go to ``--out`` (resumable), so variants can be added run by run.
 
     python bench/curb_variants.py --out /tmp/curb --margins 0,0.15,0.3 [--k 15] [--seed 1]
-                                  [--modes speed] [--speeds 0.1] [--no-ps] [--no-ttd]
+                                  [--modes speed] [--speeds 0.1] [--placements below,last]
+                                  [--no-ps] [--no-ttd]
 """
 
 from __future__ import annotations
@@ -23,16 +24,22 @@ import numpy as np
 FAST = 0.55
 
 
-def register(mode: str, speed: float, margin: float) -> str:
+def register(mode: str, speed: float, margin: float, placement: str) -> str:
+    """Register the variant; ``placement`` "below": each ``curb@k`` right below ``collision@k``
+    (the registered hierarchy), "last": all curbs in one level below every collision level,
+    right above the objectives (the curb then never trades any collision avoidance)."""
     from baselines.mpc.hierarchy import Hierarchy, time_to_danger_curb
     from baselines.registry import Strategy, register_strategy, strategy_names
 
-    name = f"curb_{mode}_{speed:g}_m{margin:g}".replace(".", "p")
+    name = f"curb_{mode}_{speed:g}_m{margin:g}".replace(".", "p") + ("" if placement == "below" else f"_{placement}")
     if name in strategy_names():
         return name
 
     def hierarchy(horizon: int) -> Hierarchy:
-        return Hierarchy(name, time_to_danger_curb(horizon).levels)
+        if placement == "below":
+            return Hierarchy(name, time_to_danger_curb(horizon).levels)
+        levels = (("walking", "stop"),) + tuple((f"collision@{k}",) for k in range(1, horizon + 1))
+        return Hierarchy(name, levels + (("curb",), ("objectives",)))
 
     register_strategy(Strategy(name, hierarchy, f"MPC_TTD_CURB variant: {mode}, {speed:g} m/s, margin {margin:g} m",
                                {"curb_mode": mode, "curb_speed": speed, "curb_margin": margin}))
@@ -50,6 +57,7 @@ def main() -> None:
     parser.add_argument("--modes", default="speed")
     parser.add_argument("--speeds", default="0.1")
     parser.add_argument("--margins", default="0")
+    parser.add_argument("--placements", default="below", help="below (registered), last")
     parser.add_argument("--no-ps", action="store_true")
     parser.add_argument("--no-ttd", action="store_true")
     parser.add_argument("--report-only", action="store_true", help="only summarise the rows in --out")
@@ -68,7 +76,8 @@ def main() -> None:
     for mode in args.modes.split(","):
         for speed in (float(v) for v in args.speeds.split(",")):
             for margin in (float(v) for v in args.margins.split(",")):
-                names.append(register(mode, speed, margin))
+                for placement in args.placements.split(","):
+                    names.append(register(mode, speed, margin, placement))
     scenarios = paper_grid(args.k, args.seed, [int(v) for v in args.crowd_sizes.split(",")],
                            [float(v) for v in args.position_errors.split(",")],
                            [float(v) for v in args.velocity_errors.split(",")])
