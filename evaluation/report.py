@@ -219,8 +219,12 @@ def _preset_section(out: Path, df: pd.DataFrame, preset: str) -> list[str]:
     lines += _severity(df)
     lines += _contacts(df)
     lines += _front(out, df, preset)
-    if len(policies) > 1:
-        lines += _paired(df, policies)
+    # the reference-speed points are tested in the front's section (each policy against its
+    # nearest point), not pair by pair with everything
+    points = set(speed_front(df).index)
+    paired = [p for p in policies if p not in points]
+    if len(paired) > 1:
+        lines += _paired(df, paired)
     lines += _findings(df)
     return lines
 

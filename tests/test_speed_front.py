@@ -78,4 +78,7 @@ def test_cli_reference_speeds_on_a_tiny_grid(tmp_path, capsys):
     assert "### Speed-matched comparison" in report and "figures/fine_speed_front.png" in report
     assert (out / "figures" / "fine_speed_front.png").stat().st_size > 0
     assert "| mpc_ttd |" in report.split("### Speed-matched comparison", 1)[1]
+    # the points are tested against the policies in the front's section only, not pair by pair:
+    # with one policy besides them there is no pairwise table
+    assert "### Paired comparisons" not in report
     capsys.readouterr()
