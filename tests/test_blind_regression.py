@@ -155,3 +155,22 @@ def test_committed_results_fine_rows_of_the_exact_solver_are_reproduced(policy, 
     for column, value in new.items():
         if column != "wall_time":
             _assert_same(column, row[column], value)
+
+
+STRATEGIES = ROOT / "results" / "strategies" / "episodes.csv"
+
+
+@pytest.mark.skipif(not STRATEGIES.exists(), reason="results/strategies is not in this checkout")
+@pytest.mark.parametrize("policy, scenario", [
+    ("mpc_pfs", "z16-p0.300-v0.050-k0003-s084d6c37a4d8656b"),
+    ("mpc_ttd_curb", "z24-p0.150-v0.050-k0011-s4a91f75bfb98eb73"),
+])
+def test_committed_results_strategies_rows_are_reproduced(policy, scenario):
+    """results/strategies (the two strategies added to the paper's): short rows with perception
+    errors re-run with the default settings."""
+    row, s = _committed_row(STRATEGIES, policy, scenario)
+    new = run_episode(policy, s, "fine")
+    assert row["settings"] == digest(episode_settings({"baseline": policy}, policy, {}, 0))
+    for column, value in new.items():
+        if column != "wall_time":
+            _assert_same(column, row[column], value)
