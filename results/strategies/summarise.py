@@ -119,9 +119,16 @@ def verdicts(df: pd.DataFrame) -> list[str]:
         }
     for metric in next(iter(per.values())):
         ranked = sorted(STRATEGIES, key=lambda p: per[p][metric])
-        best, second = ranked[0], ranked[1]
-        value = abs(per[best][metric])
-        lines.append(f"* {metric}: **{best}** ({value:.3g}; next {second}, {abs(per[second][metric]):.3g})")
+        best = per[ranked[0]][metric]
+        tied = [p for p in ranked if per[p][metric] == best]
+        rest = [p for p in ranked if p not in tied]
+
+        def fmt(v: float) -> str:
+            return f"{int(abs(v))}" if float(v).is_integer() else f"{abs(v):.3g}"
+
+        lead = " and ".join(f"**{p}**" for p in tied) + (" (tied)" if len(tied) > 1 else "")
+        nxt = f"; next {rest[0]}, {fmt(per[rest[0]][metric])}" if rest else ""
+        lines.append(f"* {metric}: {lead} ({fmt(best)}{nxt})")
     return lines
 
 
@@ -160,7 +167,10 @@ def main() -> None:
         "## Pairwise comparisons (exact McNemar on the paired outcomes)", "",
         _table(pair_table(common)), "",
         "Reduction = 100 (C_A - C_B) / C_A, paired bootstrap 95 % interval (2000 resamples).", "",
-        "## Verdicts", "", *verdicts(common), "",
+        "## Verdicts", "",
+        "Winners by the raw values on the same crowds; only the collision counts are tested (the "
+        "pairwise table): a lead of a few collisions or a few hundredths of a joule is within noise.", "",
+        *verdicts(common), "",
     ]
     points, comp = front_tables(df)
     if not points.empty:
