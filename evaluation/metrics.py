@@ -369,8 +369,10 @@ def front_comparison(df: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     For each policy that is not a reference point: its progress speed and collision rate, the
     *nearest* reference point (the one of closest mean progress speed), that point's speed and
     rate, the exact McNemar test of the two on their common scenarios (``only policy``, ``only
-    point``, p-value) and a verdict: ``"outside the front"`` when the policy collides significantly
-    less (p < ``alpha``) than the point while progressing at least as fast; ``"inside the front"``
+    point``, p-value) and a verdict (the policy's speed and rate are those of the crowds every
+    reference point ran, when the front ran on fewer crowds than the policy): ``"outside the
+    front"`` when the policy collides significantly less (p < ``alpha``) than the point while
+    progressing at least as fast; ``"inside the front"``
     when it collides significantly more while progressing at most as fast; otherwise ``"on the
     front"`` (no significant difference, or faster and more collisions, or slower and fewer, which
     speed alone may explain). Empty without reference points.
@@ -378,11 +380,20 @@ def front_comparison(df: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     front = speed_front(df)
     if front.empty:
         return pd.DataFrame()
+    # a policy's speed and rate are taken on the crowds every reference point ran (the front may
+    # run on fewer crowds than the policies: its first crowds of each condition), so that the
+    # policy and its nearest point are compared on the same crowds
+    covered = None
+    for point in front.index:
+        ids = set(df.loc[df["policy"] == point, "scenario"])
+        covered = ids if covered is None else covered & ids
     records = []
     for policy in _policies(df):
         if _reference_point(policy) is not None:
             continue
         sub = df[df["policy"] == policy]
+        if covered and sub["scenario"].isin(covered).any():
+            sub = sub[sub["scenario"].isin(covered)]
         speed = _progress(sub)
         rate = 100.0 * float(sub["collided"].astype(bool).mean())
         nearest = (front["progress speed [m/s]"] - speed).abs().idxmin()

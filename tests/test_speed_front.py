@@ -44,6 +44,23 @@ def test_front_and_verdicts_on_a_hand_made_table():
     assert speed_front(df[~df["policy"].str.contains("@")]).empty
 
 
+def test_front_comparison_uses_the_crowds_the_front_ran():
+    n = 40
+    # the front ran on the first 20 crowds only; the policy on all 40, colliding on crowds 20-39 only
+    df = pd.DataFrame(
+        _rows("mpc_ps@0.2", 0.15, [i < 10 for i in range(n // 2)])
+        + _rows("mpc_ps@0.4", 0.30, [i < 10 for i in range(n // 2)])
+        + [{**r, "progress_speed": 0.30 if i < n // 2 else 0.05} for i, r in enumerate(
+            _rows("late", 0.30, [i >= n // 2 for i in range(n)]))]
+    )
+    verdicts = front_comparison(df)
+    # on the front's 20 crowds: no collision at 0.30 m/s, against the 0.4 point's 10 of 20
+    assert verdicts.loc["late", "rate [%]"] == 0.0
+    assert verdicts.loc["late", "progress speed [m/s]"] == pytest.approx(0.30)
+    assert verdicts.loc["late", "nearest point"] == "mpc_ps@0.4" and verdicts.loc["late", "pairs"] == 20
+    assert verdicts.loc["late", "verdict"] == "outside the front"
+
+
 def test_reference_speed_policies_by_name():
     policy = baselines.make("mpc_ttd@0.3")
     assert policy.name == "mpc_ttd@0.3" and policy.controller == "mpc_ttd"

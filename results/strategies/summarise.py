@@ -133,6 +133,13 @@ def verdicts(df: pd.DataFrame) -> list[str]:
 
 
 def front_tables(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The front and the strategies against it, all on the crowds every reference point and every
+    strategy ran (the front runs on the first crowds of each condition only: the strategies' rates
+    and speeds are then those of the same crowds)."""
+    points = tuple(p for p in dict.fromkeys(df["policy"]) if "@" in p)
+    if not points:
+        return pd.DataFrame(), pd.DataFrame()
+    df = _common(df, points + STRATEGIES)
     front = speed_front(df)
     if front.empty:
         return front, front
@@ -176,6 +183,8 @@ def main() -> None:
     if not points.empty:
         parts += [
             "## The reference-speed front (MPC_PS and MPC_TTD at other reference speeds)", "",
+            f"On the {points['episodes'].min()} crowds every point and every strategy ran "
+            "(the first crowds of each condition).", "",
             _table(points), "",
             "Each strategy against the nearest front point by progress speed, on their common crowds "
             "(*outside*: significantly fewer collisions at an equal or higher speed; *inside*: "
