@@ -51,6 +51,16 @@ def _assert_same(column: str, old: object, value: object) -> None:
             assert math.isclose(value, old, rel_tol=RTOL, abs_tol=ATOL), (column, old, value)  # type: ignore[arg-type]
     else:
         assert value == old, (column, old, value)
+def _rerun_with_default_settings(path: Path, policy: str, scenario: str) -> None:
+    """A committed row made with the default settings, re-run: the same digest and values."""
+    row, s = _committed_row(path, policy, scenario)
+    new = run_episode(policy, s, "fine")
+    assert row["settings"] == digest(episode_settings({"baseline": policy}, policy, {}, 0))
+    for column, value in new.items():
+        if column != "wall_time":
+            _assert_same(column, row[column], value)
+
+
 # results/fine's min_distance was written with the clearance sampled every 10 ms; the exact clearance
 # (ttd_gym.geometry, 1e-9 m) is never above it and lower by micrometres on re-run rows (docs/world.md).
 MIN_DISTANCE_DROP = 1e-4  # [m]
@@ -149,12 +159,7 @@ def test_cli_runs_a_reactive_crowd_and_reports_the_burden(tmp_path):
 @pytest.mark.parametrize("policy, scenario", [r for r in ROWS if int(r[1].split("-k")[1][:4]) < 20])
 def test_committed_results_fine_rows_of_the_exact_solver_are_reproduced(policy, scenario):
     """results/fine (the default solver): the same rows re-run with the default settings."""
-    row, s = _committed_row(FINE_NEW, policy, scenario)
-    new = run_episode(policy, s, "fine")
-    assert row["settings"] == digest(episode_settings({"baseline": policy}, policy, {}, 0))
-    for column, value in new.items():
-        if column != "wall_time":
-            _assert_same(column, row[column], value)
+    _rerun_with_default_settings(FINE_NEW, policy, scenario)
 
 
 STRATEGIES = ROOT / "results" / "strategies" / "episodes.csv"
@@ -168,9 +173,4 @@ STRATEGIES = ROOT / "results" / "strategies" / "episodes.csv"
 def test_committed_results_strategies_rows_are_reproduced(policy, scenario):
     """results/strategies (the two strategies added to the paper's): short rows with perception
     errors re-run with the default settings."""
-    row, s = _committed_row(STRATEGIES, policy, scenario)
-    new = run_episode(policy, s, "fine")
-    assert row["settings"] == digest(episode_settings({"baseline": policy}, policy, {}, 0))
-    for column, value in new.items():
-        if column != "wall_time":
-            _assert_same(column, row[column], value)
+    _rerun_with_default_settings(STRATEGIES, policy, scenario)
