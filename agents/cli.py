@@ -44,6 +44,7 @@ def build_train(parser: argparse.ArgumentParser) -> Callable[[argparse.Namespace
     parser.add_argument("--position-error", type=float, default=None, help="[m] (default 0)")
     parser.add_argument("--velocity-error", type=float, default=None, help="[m/s] (default 0)")
     parser.add_argument("--max-time", type=float, default=None, help="episode length [s] (default 20)")
+    parser.add_argument("--reward-weights", type=_json_dict, default=None, help='env reward weights as JSON, e.g. \'{"collision": 50}\' (terms: progress, collision, ttd, action)')
     parser.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden layer sizes (default 64 64)")
     parser.add_argument("--algo-kwargs", type=_json_dict, default=None, help='SB3 algorithm arguments as JSON, e.g. \'{"n_steps": 256}\'')
     parser.add_argument("--cost-limit", type=float, default=None, help="ppo_lagrangian: budget on the expected collisions per episode (default 0.05)")
@@ -96,6 +97,7 @@ def _train(args: argparse.Namespace) -> int:
             ("position_error", args.position_error),
             ("velocity_error", args.velocity_error),
             ("max_time", args.max_time),
+            ("reward_weights", args.reward_weights),
         )
         if value is not None
     }
