@@ -283,3 +283,22 @@ def test_training_closes_its_log_files(tmp_path):
                      algo_kwargs={"n_steps": 32, "batch_size": 32})
         gc.collect()
     assert [str(w.message) for w in caught if issubclass(w.category, ResourceWarning)] == []
+
+
+def test_cli_train_reward_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from evaluation.cli import main
+
+    run = tmp_path / "weighted"
+    assert main(["train", "--algo", "ppo", "--timesteps", "16", "--n-envs", "1", "--max-time", "1", "--net-arch", "8",
+                 "--reward-weights", '{"collision": 50, "ttd": 0}', "--algo-kwargs", '{"n_steps": 16, "batch_size": 16}',
+                 "--eval-episodes", "0", "--no-progress", "--out", str(run)]) == 0
+    assert agents.read_metadata(run)["env_kwargs"]["reward_weights"] == {"collision": 50, "ttd": 0}
+    policy = agents.load(run)
+    assert policy.metadata["env_kwargs"]["reward_weights"] == {"collision": 50, "ttd": 0}
+    capsys.readouterr()
+    assert main(["train", "--reward-weights", '{"speed": 1}', "--timesteps", "8", "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "speed" in err and "collision" in err
+    with pytest.raises(SystemExit) as exit_info:  # argparse's own one-line usage error
+        main(["train", "--reward-weights", "[1]", "--timesteps", "8", "--out", str(tmp_path / "bad2")])
+    assert exit_info.value.code == 2 and "expected a JSON object" in capsys.readouterr().err
