@@ -101,9 +101,10 @@ def test_resume_with_other_settings_is_refused_naming_both(tmp_path, capsys):
 
 
 def test_committed_results_without_settings_load_and_report(tmp_path):
-    old = load_results(ROOT / "results" / "rl" / "eval")
+    # rows written before the harness recorded a settings digest (an early PPO evaluation)
+    old = load_results(ROOT / "tests" / "data" / "legacy_results")
     assert len(old) == 324 // 3 and set(old["settings"]) == {""}
-    shutil.copy(ROOT / "results" / "rl" / "eval" / "episodes.csv", tmp_path / "episodes.csv")
+    shutil.copy(ROOT / "tests" / "data" / "legacy_results" / "episodes.csv", tmp_path / "episodes.csv")
     assert main(["report", str(tmp_path)]) == 0
 
 
