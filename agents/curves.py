@@ -17,7 +17,8 @@ __all__ = ["training_curve", "write_training_curve"]
 
 def training_curve(run_dir: str | os.PathLike, window: int = 50) -> pd.DataFrame:
     """One row per training episode: ``timesteps`` (cumulated lengths), ``reward``, ``length``,
-    ``collision`` and their moving averages over ``window`` episodes (``*_avg``)."""
+    ``collision``, ``mean_speed`` [m/s] (forward CoM displacement / time, when the record has it)
+    and their moving averages over ``window`` episodes (``*_avg``)."""
     path = Path(run_dir) / "monitor.csv"
     if not path.is_file():
         raise ModelLoadError(f"no training record at {os.fspath(path)!r}")
@@ -30,7 +31,11 @@ def training_curve(run_dir: str | os.PathLike, window: int = 50) -> pd.DataFrame
             "collision": monitor["collision"].astype(float),
         }
     )
-    rolling = curve[["reward", "length", "collision"]].rolling(window, min_periods=1).mean()
+    columns = ["reward", "length", "collision"]
+    if "mean_speed" in monitor:
+        curve["mean_speed"] = monitor["mean_speed"].astype(float)
+        columns.append("mean_speed")
+    rolling = curve[columns].rolling(window, min_periods=1).mean()
     return curve.join(rolling.add_suffix("_avg"))
 
 
@@ -47,7 +52,9 @@ def write_training_curve(run_dir: str | os.PathLike, out_dir: str | os.PathLike 
     curve = training_curve(run, window)
     csv_path, png_path = target / "training_curve.csv", target / "training_curve.png"
     curve.to_csv(csv_path, index=False, float_format="%.6g")
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    speed = "mean_speed" in curve
+    fig, axes = plt.subplots(3 if speed else 2, 1, figsize=(7, 7 if speed else 5), sharex=True)
+    top, bottom = axes[0], axes[1]
     top.plot(curve["timesteps"], curve["reward"], ".", alpha=0.2, label="episode")
     top.plot(curve["timesteps"], curve["reward_avg"], label=f"mean of {window}")
     bottom.plot(curve["timesteps"], curve["collision_avg"], label=f"collision rate ({window} episodes)")
@@ -59,7 +66,11 @@ def write_training_curve(run_dir: str | os.PathLike, out_dir: str | os.PathLike 
             bottom.plot(val["timesteps"], val["collision_rate"], "o-", label="validation crowds")
     top.set_ylabel("episode reward")
     bottom.set_ylabel("collision rate")
-    bottom.set_xlabel("timesteps")
+    if speed:
+        axes[2].plot(curve["timesteps"], curve["mean_speed_avg"], label=f"mean speed ({window} episodes)")
+        axes[2].set_ylabel("forward speed [m/s]")
+        axes[2].legend(fontsize=8)
+    axes[-1].set_xlabel("timesteps")
     top.legend(fontsize=8)
     bottom.legend(fontsize=8)
     fig.tight_layout()

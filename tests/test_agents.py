@@ -265,6 +265,7 @@ def test_training_curve_from_saved_records(ppo_run: agents.TrainedPolicy, tmp_pa
     assert len(curve) == len(monitor)
     assert curve["timesteps"].iloc[-1] == monitor["l"].sum()
     assert curve["reward_avg"].iloc[4] == pytest.approx(monitor["r"].iloc[:5].mean())
+    assert curve["mean_speed_avg"].iloc[4] == pytest.approx(monitor["mean_speed"].iloc[:5].mean())
     csv_path, png_path = write_training_curve(ppo_run.out, tmp_path)
     assert len(pd.read_csv(csv_path)) == len(monitor) and png_path.stat().st_size > 1000
     with pytest.raises(ModelLoadError, match="no training record"):
