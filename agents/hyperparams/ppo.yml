@@ -17,6 +17,8 @@ ttd_gym/CrowdWalk-v0:
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 # Training across the paper's grid (a random condition and a training crowd every episode).
+# results/rl's experiment used these values with a collision weight of 50
+# (rl-zoo3: --env-kwargs 'reward_weights:dict(collision=50)'; ttd-gym train: --reward-weights).
 ttd_gym/CrowdWalkGrid-v0:
   n_timesteps: !!float 5e6
   policy: MlpPolicy
