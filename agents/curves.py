@@ -64,6 +64,10 @@ def write_training_curve(run_dir: str | os.PathLike, out_dir: str | os.PathLike 
         if len(val):
             top.plot(val["timesteps"], val["mean_reward"], "o-", label="validation crowds")
             bottom.plot(val["timesteps"], val["collision_rate"], "o-", label="validation crowds")
+    baselines = run / "validation_baselines.csv"  # results/rl/validation_baseline.py: zero action
+    if baselines.is_file():
+        for (_, row), style in zip(pd.read_csv(baselines).iterrows(), (":", "--", "-.")):
+            bottom.axhline(row["collision_rate"], linestyle=style, color="gray", label=f"{row['strategy']} on the validation crowds")
     top.set_ylabel("episode reward")
     bottom.set_ylabel("collision rate")
     if speed:

@@ -268,6 +268,12 @@ def test_training_curve_from_saved_records(ppo_run: agents.TrainedPolicy, tmp_pa
     assert curve["mean_speed_avg"].iloc[4] == pytest.approx(monitor["mean_speed"].iloc[:5].mean())
     csv_path, png_path = write_training_curve(ppo_run.out, tmp_path)
     assert len(pd.read_csv(csv_path)) == len(monitor) and png_path.stat().st_size > 1000
+    run = tmp_path / "run"  # with the zero-action reference lines of the validation crowds
+    run.mkdir()
+    shutil.copy(ppo_run.out / "monitor.csv", run / "monitor.csv")
+    (run / "validation_baselines.csv").write_text("strategy,mean_reward,std_reward,collision_rate,mean_distance,mean_length\n"
+                                                   "mpc_ttd,1,0,0.5,1,10\nmpc_ps,1,0,0.6,1,10\n")
+    assert write_training_curve(run)[1].stat().st_size > 1000
     with pytest.raises(ModelLoadError, match="no training record"):
         training_curve(tmp_path)
 
