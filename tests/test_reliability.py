@@ -237,7 +237,7 @@ def test_run_json_is_standard_json(tmp_path):
 
 def _crafted_model(tmp_path: Path, marker: Path, key: str) -> Path:
     """The committed model with one data entry replaced by a pickle that creates ``marker``."""
-    src = ROOT / "results" / "rl" / "ppo_mpc_ttd_40min"
+    src = ROOT / "results" / "rl" / "ppo_grid"
     model = tmp_path / "model"
     model.mkdir(parents=True)
     shutil.copy(src / "model.json", model / "model.json")
@@ -279,7 +279,7 @@ def test_loading_a_crafted_model_runs_no_code_unless_trusted(tmp_path):
 def test_committed_model_loads_safely_and_predicts_as_the_trusted_load():
     agents = pytest.importorskip("agents")
     pytest.importorskip("stable_baselines3")
-    path = ROOT / "results" / "rl" / "ppo_mpc_ttd_40min"
+    path = ROOT / "results" / "rl" / "ppo_grid"
     safe = agents.load(path)
     with pytest.warns(UserWarning):
         full = agents.load(path, trust=True)
