@@ -110,6 +110,10 @@ def test_contact_time_and_velocity_match_constant_velocity_analytic(vr, z0, vz) 
     traj = constant_velocity((0.0, 0.0), vr, period, intervals=16)
     crowd = Crowd.from_people([z0], [vz], radius=R)
     d0 = -z0
+    if abs(np.linalg.norm(d0) - 2 * R) < 1e-9 and np.linalg.norm(vr - vz) < 1e-9:
+        # touching exactly and moving together: the distance stays 2R, and whether rounding puts
+        # it one ulp inside (a contact) or not is not a property of the model
+        return
     if np.linalg.norm(d0) < 2 * R:  # overlapping from the start
         assert first_contact(traj, crowd, R).time == 0.0
         return
