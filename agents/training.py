@@ -147,6 +147,15 @@ def _grid_of(grid: Any, env_kw: dict[str, Any]) -> tuple[TrainingGrid, dict[str,
     return resolved, resolved.to_json()
 
 
+def condition_factories(controller: str, preset: str, grid: Any, env_kwargs: Mapping[str, Any]) -> list[EnvFactory]:
+    """One env factory per condition of a run (its grid's, or the one condition of ``env_kwargs``),
+    in the grid's order: what validation crowd ``i`` runs on is ``factories[i % len(factories)]``."""
+    env_kw = dict(env_kwargs)
+    training_grid, _ = _grid_of(grid, env_kw if grid is None else {})
+    base_kw = {k: v for k, v in env_kw.items() if k not in CONDITION_KEYS}
+    return [EnvFactory(controller, preset, {**base_kw, **training_grid.condition_kwargs(i)}) for i in range(len(training_grid.conditions))]
+
+
 def _settings(
     algo: Any, controller: Any, preset: Any, timesteps: Any, seed: Any, n_envs: Any, env_kwargs: Any, policy_kwargs: Any,
     eval_every: Any, eval_episodes: Any, algo_kwargs: Any, checkpoint_every: Any, deterministic: Any, name: Any,
@@ -351,7 +360,7 @@ def _run(
     env_kw: dict[str, Any] = dict(cfg["env_kwargs"])
     training_grid, grid_json = _grid_of(cfg["grid"], env_kw if cfg["grid"] is None else {})
     base_kw = {k: v for k, v in env_kw.items() if k not in CONDITION_KEYS}
-    conditions = [EnvFactory(controller, preset, {**base_kw, **training_grid.condition_kwargs(i)}) for i in range(len(training_grid.conditions))]
+    conditions = condition_factories(controller, preset, cfg["grid"], env_kw)
     workers = [GridEnvFactory(controller, preset, training_grid.to_json(), seed, i, base_kw) for i in range(n_envs)]
 
     probe = conditions[0]()  # validates env_kwargs here, with the env's own messages

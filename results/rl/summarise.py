@@ -23,10 +23,10 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from evaluation.metrics import front_comparison, mcnemar, relative_reduction, speed_front
+from evaluation.report import markdown_table
 from evaluation.results import load_results
 
 HERE = Path(__file__).resolve().parent
@@ -35,10 +35,7 @@ FAST = 0.55  # [m/s] the paper's Fig. 5 threshold
 
 
 def _table(frame: pd.DataFrame) -> str:
-    lines = ["| " + " | ".join(str(c) for c in frame.columns) + " |",
-             "|" + "|".join("---" for _ in frame.columns) + "|"]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in frame.itertuples(index=False)]
-    return "\n".join(lines)
+    return markdown_table(frame, index=False)
 
 
 def _fast(d: pd.DataFrame) -> int:

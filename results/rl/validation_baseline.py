@@ -17,10 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from agents.callbacks import VALIDATION_COLUMNS, run_validation
-from agents.envs import EnvFactory
-from agents.grid import CONDITION_KEYS, TrainingGrid
 from agents.policy import read_metadata
 from agents.seeds import validation_seeds
+from agents.training import condition_factories
 
 
 class ZeroAction:
@@ -32,16 +31,10 @@ class ZeroAction:
 
 def main(run: Path) -> None:
     meta = read_metadata(run / "model.json")
-    grid = TrainingGrid.from_json(meta["grid"]) if meta.get("grid") else None
-    env_kw = {k: v for k, v in dict(meta.get("env_kwargs") or {}).items() if k not in CONDITION_KEYS}
     episodes = int(meta["validation"]["episodes"])
     rows = []
     for controller in ("mpc_ttd", "mpc_ps"):
-        if grid is None:
-            factories = EnvFactory(controller, meta["preset"], dict(meta.get("env_kwargs") or {}))
-        else:
-            factories = [EnvFactory(controller, meta["preset"], {**env_kw, **grid.condition_kwargs(i)})
-                         for i in range(len(grid.conditions))]
+        factories = condition_factories(controller, meta["preset"], meta.get("grid"), meta.get("env_kwargs") or {})
         stats = run_validation(ZeroAction(), factories, validation_seeds(episodes))
         rows.append({"strategy": controller, **stats})
         print(controller, stats, flush=True)
