@@ -26,7 +26,8 @@ FAST = 0.55
 
 def register(mode: str, speed: float, margin: float, placement: str) -> str:
     """Register the variant; ``placement`` "below": each ``curb@k`` right below ``collision@k``
-    (the registered hierarchy), "last": all curbs in one level below every collision level,
+    (the registered hierarchy), "above": each ``curb@k`` right above ``collision@k`` (a slow
+    contact preferred to a fast avoidance at that instant), "last": all curbs in one level below every collision level,
     right above the objectives (the curb then never trades any collision avoidance)."""
     from baselines.mpc.hierarchy import Hierarchy, time_to_danger_curb
     from baselines.registry import Strategy, register_strategy, strategy_names
@@ -38,6 +39,11 @@ def register(mode: str, speed: float, margin: float, placement: str) -> str:
     def hierarchy(horizon: int) -> Hierarchy:
         if placement == "below":
             return Hierarchy(name, time_to_danger_curb(horizon).levels)
+        if placement == "above":  # slow first, avoid second: curb@k right above collision@k
+            levels = (("walking", "stop"),)
+            for k in range(1, horizon + 1):
+                levels += ((f"curb@{k}",), (f"collision@{k}",))
+            return Hierarchy(name, levels + (("objectives",),))
         levels = (("walking", "stop"),) + tuple((f"collision@{k}",) for k in range(1, horizon + 1))
         return Hierarchy(name, levels + (("curb",), ("objectives",)))
 
@@ -57,7 +63,7 @@ def main() -> None:
     parser.add_argument("--modes", default="speed")
     parser.add_argument("--speeds", default="0.1")
     parser.add_argument("--margins", default="0")
-    parser.add_argument("--placements", default="below", help="below (registered), last")
+    parser.add_argument("--placements", default="below", help="below (registered), above, last")
     parser.add_argument("--no-ps", action="store_true")
     parser.add_argument("--no-ttd", action="store_true")
     parser.add_argument("--report-only", action="store_true", help="only summarise the rows in --out")

@@ -35,7 +35,7 @@ def _unmet(ctrl, state, zones, pred, margin=0.0):
 
 
 @pytest.mark.parametrize("margin", [0.0, 0.3])
-@pytest.mark.parametrize("mode", ["towards", "closing", "speed"])
+@pytest.mark.parametrize("mode", ["towards", "closing", "speed", "relative", "lateral"])
 def test_curb_rows_exist_exactly_at_the_unmet_instants_and_people(mode, margin):
     ctrl = make_controller("mpc_ttd_curb", curb_mode=mode, curb_speed=0.2, curb_margin=margin)
     state = Plant(ROBOT, preset("fine")).initial_state()
@@ -52,6 +52,7 @@ def test_curb_rows_exist_exactly_at_the_unmet_instants_and_people(mode, margin):
     assert set(blocks) == {f"curb@{k}" for k in range(1, N + 1) if unmet[k - 1].any()}
     times = state.time + ctrl.model.period * np.arange(1, N + 1)
     centres, _ = zones.at(times)
+    single = 0
     for k in range(1, N + 1):
         if not unmet[k - 1].any():
             continue
@@ -61,7 +62,31 @@ def test_curb_rows_exist_exactly_at_the_unmet_instants_and_people(mode, margin):
             np.testing.assert_allclose(b.upper, 0.2 - np.array([maps[0][1][k], maps[1][1][k]]))
             np.testing.assert_allclose(b.lower, -0.2 - np.array([maps[0][1][k], maps[1][1][k]]))
             continue
+        if mode == "lateral":  # |c_dot_y| <= 0.2 at t_k
+            np.testing.assert_allclose(b.A, maps[1][0][k][None, :])
+            np.testing.assert_allclose(b.upper, [0.2 - maps[1][1][k]])
+            np.testing.assert_allclose(b.lower, [-0.2 - maps[1][1][k]])
+            continue
         people = np.nonzero(unmet[k - 1])[0]
+        if mode == "relative":
+            # the CoM's velocity relative to every such person in the octagon of inradius 0.2:
+            # checked on velocities, c_dot_k = V u + v0, against each person separately
+            V = np.vstack([maps[0][0][k], maps[1][0][k]])
+            v0 = np.array([maps[0][1][k], maps[1][1][k]])
+            angles = np.arange(8) * np.pi / 4
+            d = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+            assert b.rows == 8 and np.all(b.lower == -np.inf)
+            rng = np.random.default_rng(3)
+            verdicts = set()
+            for cdot in zones.velocities[people[0]] + rng.uniform(-0.4, 0.4, size=(200, 2)):
+                u = np.linalg.pinv(V) @ (cdot - v0)  # a decision variable giving this velocity
+                inside = all(np.all(d @ (cdot - zones.velocities[p]) <= 0.2) for p in people)
+                assert inside == bool(np.all(b.A @ u <= b.upper + 1e-12))
+                verdicts.add(inside)
+            if people.size == 1:  # both sides of the octagon drawn (two people's may not meet)
+                assert verdicts == {True, False}
+                single += 1
+            continue
         assert b.rows == people.size
         n = pred[k] - centres[k - 1, people]
         n /= np.linalg.norm(n, axis=1, keepdims=True)
@@ -72,6 +97,8 @@ def test_curb_rows_exist_exactly_at_the_unmet_instants_and_people(mode, margin):
         np.testing.assert_allclose(b.lower, -0.2 + shift - n[:, 0] * maps[0][1][k] - n[:, 1] * maps[1][1][k],
                                    atol=1e-12)
         assert np.all(b.upper == np.inf)
+    if mode == "relative":
+        assert single  # some instant has one such person
 
 
 def test_no_curb_without_unmet_rows_and_then_exactly_mpc_ttd():

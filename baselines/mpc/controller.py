@@ -25,8 +25,10 @@ from ttd_gym.zones import DangerZones
 __all__ = ["CURB_MODES", "MPCController", "RETRY_OPTIONS"]
 
 #: What block ``"curb"`` bounds (MPC_TTD_CURB): the CoM's speed towards each person whose collision
-#: row is unmet, the closing speed with that person, or both components of the CoM's velocity.
-CURB_MODES: tuple[str, ...] = ("towards", "closing", "speed")
+#: row is unmet, the closing speed with that person, both components of the CoM's velocity, or the
+#: CoM's velocity relative to each such person (an octagon of inradius ``curb_speed``), or its
+#: lateral component alone (``|c_dot_y| <= curb_speed``).
+CURB_MODES: tuple[str, ...] = ("towards", "closing", "speed", "relative", "lateral")
 
 #: Options of the cascade when it re-solves a problem DAQP failed on inside the control loop: the
 #: kept bands widened 1e-10 and no face polish, the settings the committed results (results/)

@@ -92,6 +92,11 @@ def per_instant_blocks() -> frozenset[str]:
     return frozenset(_PER_INSTANT)
 
 
+#: Unit directions of the regular octagon bounding a relative velocity (curb mode "relative"):
+#: ``d_m^T v <= r`` for all m keeps ``||v|| <= r / cos(pi / 8)``.
+_OCTAGON = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], axis=1)
+
+
 @dataclass(frozen=True)
 class Block:
     """Rows ``lower <= A x <= upper`` of one named group, with per-row weights."""
@@ -181,7 +186,8 @@ class MPCModel:
         self.robot = robot
         self.curb_margin = curb_margin  # [m] a row counts as unmet for the curb below this clearance
         self.curb_speed = curb_speed  # [m/s] the bound of block "curb"
-        self.curb_mode = curb_mode  # "towards": the CoM's speed towards the person; "speed": |c_dot_x|, |c_dot_y|
+        self.curb_mode = curb_mode  # "towards": the CoM's speed towards the person; "speed": |c_dot_x|, |c_dot_y|;
+        # "relative": the CoM's velocity relative to each such person, in an octagon of inradius curb_speed
         self.collision_margin = collision_margin
         self.rest_speed = rest_speed
         self.reaction_time = reaction_time  # [s] tau_h of passive friendly safety (block "friendly")
@@ -523,6 +529,20 @@ class MPCModel:
             const = normal[:, 0] * maps[0]["c"][1][k] + normal[:, 1] * maps[1]["c"][1][k]
             unmet = normal @ rows.predicted[k] < rows.lower[k - 1] + const + self.curb_margin
             if not np.any(unmet):
+                continue
+            if self.curb_mode == "relative":
+                # d_m^T (c_dot_k - v_p) <= curb_speed for the 8 directions d_m of an octagon and every
+                # such person p (v_p the zone's estimated velocity); per direction only the tightest
+                # person's bound (the same set, and no duplicated rows)
+                vel = terms.zones.velocities[unmet]  # (q, 2)
+                D = _OCTAGON
+                A = D[:, :1] * vmx[k] + D[:, 1:] * vmy[k]  # d^T c_dot_k, affine part
+                upper = self.curb_speed + np.min(vel @ D.T, axis=0) - D @ np.array([vcx[k], vcy[k]])
+                out[f"curb@{k}"] = Block(A, np.full(len(D), -np.inf), upper)
+                continue
+            if self.curb_mode == "lateral":  # |c_dot_y,k| <= curb_speed (across the walking axis x)
+                out[f"curb@{k}"] = Block(vmy[k][None, :], np.array([-self.curb_speed - vcy[k]]),
+                                         np.array([self.curb_speed - vcy[k]]))
                 continue
             if self.curb_mode == "speed":
                 A = np.vstack([vmx[k], vmy[k]])
