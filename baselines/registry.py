@@ -25,6 +25,7 @@ from baselines.mpc.hierarchy import (
     passive_safety,
     time_to_danger,
     time_to_danger_curb,
+    time_to_danger_gentle,
 )
 from ttd_gym.errors import ConfigError
 from ttd_gym.validation import unknown_key_error
@@ -144,3 +145,8 @@ register_strategy(Strategy(
     "mpc_ttd_curb", time_to_danger_curb,
     "MPC_TTD_CURB: MPC_TTD with the CoM's speed curbed at the instants where a collision row is unmet",
     {"curb_mode": "speed", "curb_speed": 0.1}))
+register_strategy(Strategy(
+    "mpc_ttd_gentle", time_to_danger_gentle,
+    "MPC_TTD_GENTLE: MPC_TTD whose CoM moves, near a person, at most 0.4 m/s relative to them (above "
+    "every collision level)",
+    {"curb_mode": "relative", "curb_speed": 0.4, "curb_margin": 0.3}))

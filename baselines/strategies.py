@@ -12,7 +12,7 @@ from typing import Any
 from baselines.mpc.controller import MPCController
 from baselines.registry import make_controller
 
-__all__ = ["mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb"]
+__all__ = ["mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb", "mpc_ttd_gentle"]
 
 
 def mpc_ps(**kwargs: Any) -> MPCController:
@@ -36,3 +36,11 @@ def mpc_ttd_curb(**kwargs: Any) -> MPCController:
     (0.1 m/s; ``curb_mode="speed"``) at the instants where the followed plan violates a collision
     row, each such curb just below that instant's collision level."""
     return make_controller("mpc_ttd_curb", **kwargs)
+
+
+def mpc_ttd_gentle(**kwargs: Any) -> MPCController:
+    """MPC_TTD_GENTLE: MPC_TTD with, in one level right below the walking constraints (above every
+    collision level), the CoM's velocity relative to each person whose zone the followed plan
+    comes within ``curb_margin`` (0.3 m) of kept in an octagon of inradius ``curb_speed``
+    (0.4 m/s; ``curb_mode="relative"``) at those instants."""
+    return make_controller("mpc_ttd_gentle", **kwargs)

@@ -27,7 +27,8 @@ FAST = 0.55
 def register(mode: str, speed: float, margin: float, placement: str) -> str:
     """Register the variant; ``placement`` "below": each ``curb@k`` right below ``collision@k``
     (the registered hierarchy), "above": each ``curb@k`` right above ``collision@k`` (a slow
-    contact preferred to a fast avoidance at that instant), "last": all curbs in one level below every collision level,
+    contact preferred to a fast avoidance at that instant), "first": all curbs in one level right
+    below the walking constraints (above every collision level), "last": all curbs in one level below every collision level,
     right above the objectives (the curb then never trades any collision avoidance)."""
     from baselines.mpc.hierarchy import Hierarchy, time_to_danger_curb
     from baselines.registry import Strategy, register_strategy, strategy_names
@@ -44,8 +45,10 @@ def register(mode: str, speed: float, margin: float, placement: str) -> str:
             for k in range(1, horizon + 1):
                 levels += ((f"curb@{k}",), (f"collision@{k}",))
             return Hierarchy(name, levels + (("objectives",),))
-        levels = (("walking", "stop"),) + tuple((f"collision@{k}",) for k in range(1, horizon + 1))
-        return Hierarchy(name, levels + (("curb",), ("objectives",)))
+        collisions = tuple((f"collision@{k}",) for k in range(1, horizon + 1))
+        if placement == "first":  # all curbs in one level above every collision level
+            return Hierarchy(name, (("walking", "stop"), ("curb",)) + collisions + (("objectives",),))
+        return Hierarchy(name, (("walking", "stop"),) + collisions + (("curb",), ("objectives",)))
 
     register_strategy(Strategy(name, hierarchy, f"MPC_TTD_CURB variant: {mode}, {speed:g} m/s, margin {margin:g} m",
                                {"curb_mode": mode, "curb_speed": speed, "curb_margin": margin}))
@@ -63,7 +66,7 @@ def main() -> None:
     parser.add_argument("--modes", default="speed")
     parser.add_argument("--speeds", default="0.1")
     parser.add_argument("--margins", default="0")
-    parser.add_argument("--placements", default="below", help="below (registered), above, last")
+    parser.add_argument("--placements", default="below", help="below (registered), above, first, last")
     parser.add_argument("--no-ps", action="store_true")
     parser.add_argument("--no-ttd", action="store_true")
     parser.add_argument("--report-only", action="store_true", help="only summarise the rows in --out")

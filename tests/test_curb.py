@@ -131,3 +131,49 @@ def test_curb_margin_must_be_a_nonnegative_distance():
         make_controller("mpc_ttd_curb", curb_margin=-0.1)
     with pytest.raises(ConfigError, match="curb_margin"):
         make_controller("mpc_ttd_curb", curb_margin=float("nan"))
+
+
+def _relative_excess(plan, zones, gate, speed=0.4):
+    """Independently: the squared excess, summed over the gated instants and the octagon's 8
+    directions, of the plan's CoM velocity relative to the gated people (each direction held to
+    the tightest of them), i.e. the cost of MPC_TTD_GENTLE's curb level."""
+    angles = np.arange(8) * np.pi / 4
+    d = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    velocity = plan.com[1:, 1]  # (N, 2)
+    cost = 0.0
+    for k, row in enumerate(gate):
+        people = np.nonzero(row)[0]
+        if people.size:
+            bound = speed + np.min(zones.velocities[people] @ d.T, axis=0)
+            cost += float(np.sum(np.maximum(0.0, d @ velocity[k] - bound) ** 2))
+    return cost
+
+
+def test_gentle_hierarchy_and_options():
+    from baselines.mpc.hierarchy import time_to_danger_gentle
+
+    assert time_to_danger_gentle(3).expand(3) == (
+        ("walking", "stop"), ("curb@1", "curb@2", "curb@3"), ("collision@1",), ("collision@2",),
+        ("collision@3",), ("objectives",))
+    assert dict(strategy("mpc_ttd_gentle").options) == {"curb_mode": "relative", "curb_speed": 0.4,
+                                                       "curb_margin": 0.3}
+
+
+def test_gentle_never_trades_its_curb_for_time_to_danger():
+    """On the same instant, MPC_TTD's plan moves faster than 0.4 m/s relative to a person it
+    passes within 0.3 m of; MPC_TTD_GENTLE's plan meets its curb level (it is the level right below
+    the walking constraints, which MPC_TTD's plan meets too, so its cost can be no higher)."""
+    state = Plant(ROBOT, preset("fine")).initial_state()
+    zones = _zones()
+    vref = np.array([0.5, 0.0])
+    costs = {}
+    for name in ("mpc_ttd", "mpc_ttd_gentle"):
+        ctrl = make_controller(name)
+        ctrl.configure(ROBOT, preset("fine"))
+        gate = _unmet(ctrl, state, zones, ctrl.predicted_com(state, vref), margin=0.3)
+        assert gate.any()
+        step = ctrl.step(state, zones, vref)
+        assert not step.fallback
+        costs[name] = _relative_excess(step.plan, zones, gate)
+    assert costs["mpc_ttd"] > 1e-3  # MPC_TTD does move fast relative to the person here
+    assert costs["mpc_ttd_gentle"] <= 1e-9

@@ -331,7 +331,7 @@ def test_paper_preset_problem_is_well_conditioned():
 
 
 def test_policies_by_name():
-    assert baselines.names() == ["mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb"]
+    assert baselines.names() == ["mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb", "mpc_ttd_gentle"]
     policy = baselines.make("mpc_ttd")
     action, state = policy.predict(np.zeros(10))
     assert action.shape == (2,) and not action.any() and state is None

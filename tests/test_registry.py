@@ -36,7 +36,7 @@ DOCS = Path(__file__).resolve().parent.parent / "docs" / "mpc.md"
 
 def test_registry_is_the_single_source_of_names():
     names = strategy_names()
-    assert names[:4] == ["mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb"]
+    assert names[:5] == ["mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb", "mpc_ttd_gentle"]
     assert baselines.names() == names
     assert sorted(ttd_gym.control.controller_names()) == sorted(names)
     assert list(hierarchies()) == names

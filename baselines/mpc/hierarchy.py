@@ -17,7 +17,7 @@ from baselines.mpc.model import block_names, per_instant_blocks
 from ttd_gym.errors import ConfigError
 
 __all__ = ["Hierarchy", "passive_safety", "passive_safety_literal", "passive_friendly_safety",
-           "time_to_danger", "time_to_danger_curb"]
+           "time_to_danger", "time_to_danger_curb", "time_to_danger_gentle"]
 
 
 @dataclass(frozen=True)
@@ -129,3 +129,18 @@ def time_to_danger_curb(horizon: int) -> Hierarchy:
     for k in range(1, horizon + 1):
         levels += ((f"collision@{k}",), (f"curb@{k}",))
     return Hierarchy("mpc_ttd_curb", levels + (("objectives",),))
+
+
+def time_to_danger_gentle(horizon: int) -> Hierarchy:
+    """MPC_TTD_GENTLE: MPC_TTD with the curb of every instant in one level right below the walking
+    constraints, above every collision level (block ``"curb"``: the registered strategy bounds
+    the CoM's velocity relative to each person whose zone the followed plan comes within
+    ``curb_margin`` of, see ``MPCModel.block_curb``).
+
+    (W) + (S); curb at t_{i+1} .. t_{i+N}; (C) at t_{i+1}; ...; (C) at t_{i+N}; objectives. A
+    gentle contact is preferred to a fast avoidance: a dodge (or an approach) faster than the curb
+    allows relative to a nearby person is never traded for time to danger. Far from everyone the
+    curb has no row and the hierarchy is MPC_TTD's.
+    """
+    collisions = tuple((f"collision@{k}",) for k in range(1, horizon + 1))
+    return Hierarchy("mpc_ttd_gentle", (("walking", "stop"), ("curb",)) + collisions + (("objectives",),))
