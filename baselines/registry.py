@@ -147,6 +147,6 @@ register_strategy(Strategy(
     {"curb_mode": "speed", "curb_speed": 0.1}))
 register_strategy(Strategy(
     "mpc_ttd_gentle", time_to_danger_gentle,
-    "MPC_TTD_GENTLE: MPC_TTD whose CoM moves, near a person, at most 0.4 m/s relative to them (above "
-    "every collision level)",
-    {"curb_mode": "relative", "curb_speed": 0.4, "curb_margin": 0.3}))
+    "MPC_TTD_GENTLE: MPC_TTD whose CoM moves at most 0.4 m/s relative to each person it is planned to "
+    "collide with (above every collision level)",
+    {"curb_mode": "relative", "curb_speed": 0.4}))

@@ -40,7 +40,7 @@ def mpc_ttd_curb(**kwargs: Any) -> MPCController:
 
 def mpc_ttd_gentle(**kwargs: Any) -> MPCController:
     """MPC_TTD_GENTLE: MPC_TTD with, in one level right below the walking constraints (above every
-    collision level), the CoM's velocity relative to each person whose zone the followed plan
-    comes within ``curb_margin`` (0.3 m) of kept in an octagon of inradius ``curb_speed``
-    (0.4 m/s; ``curb_mode="relative"``) at those instants."""
+    collision level), the CoM's velocity relative to each person whose collision row the followed
+    plan violates kept in an octagon of inradius ``curb_speed`` (0.4 m/s; ``curb_mode="relative"``)
+    at those instants."""
     return make_controller("mpc_ttd_gentle", **kwargs)

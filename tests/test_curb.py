@@ -155,13 +155,12 @@ def test_gentle_hierarchy_and_options():
     assert time_to_danger_gentle(3).expand(3) == (
         ("walking", "stop"), ("curb@1", "curb@2", "curb@3"), ("collision@1",), ("collision@2",),
         ("collision@3",), ("objectives",))
-    assert dict(strategy("mpc_ttd_gentle").options) == {"curb_mode": "relative", "curb_speed": 0.4,
-                                                       "curb_margin": 0.3}
+    assert dict(strategy("mpc_ttd_gentle").options) == {"curb_mode": "relative", "curb_speed": 0.4}
 
 
 def test_gentle_never_trades_its_curb_for_time_to_danger():
-    """On the same instant, MPC_TTD's plan moves faster than 0.4 m/s relative to a person it
-    passes within 0.3 m of; MPC_TTD_GENTLE's plan meets its curb level (it is the level right below
+    """On the same instant, MPC_TTD's plan moves faster than 0.4 m/s relative to a person it is
+    planned to collide with; MPC_TTD_GENTLE's plan meets its curb level (it is the level right below
     the walking constraints, which MPC_TTD's plan meets too, so its cost can be no higher)."""
     state = Plant(ROBOT, preset("fine")).initial_state()
     zones = _zones()
@@ -170,7 +169,7 @@ def test_gentle_never_trades_its_curb_for_time_to_danger():
     for name in ("mpc_ttd", "mpc_ttd_gentle"):
         ctrl = make_controller(name)
         ctrl.configure(ROBOT, preset("fine"))
-        gate = _unmet(ctrl, state, zones, ctrl.predicted_com(state, vref), margin=0.3)
+        gate = _unmet(ctrl, state, zones, ctrl.predicted_com(state, vref))
         assert gate.any()
         step = ctrl.step(state, zones, vref)
         assert not step.fallback

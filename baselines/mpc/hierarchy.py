@@ -134,8 +134,8 @@ def time_to_danger_curb(horizon: int) -> Hierarchy:
 def time_to_danger_gentle(horizon: int) -> Hierarchy:
     """MPC_TTD_GENTLE: MPC_TTD with the curb of every instant in one level right below the walking
     constraints, above every collision level (block ``"curb"``: the registered strategy bounds
-    the CoM's velocity relative to each person whose zone the followed plan comes within
-    ``curb_margin`` of, see ``MPCModel.block_curb``).
+    the CoM's velocity relative to each person whose collision row the followed plan violates,
+    at those instants, see ``MPCModel.block_curb``).
 
     (W) + (S); curb at t_{i+1} .. t_{i+N}; (C) at t_{i+1}; ...; (C) at t_{i+N}; objectives. A
     gentle contact is preferred to a fast avoidance: a dodge (or an approach) faster than the curb
