@@ -1,16 +1,17 @@
 """Summarise results/strategies from its saved episodes only: ``python results/strategies/summarise.py``.
 
-Reads ``results/strategies/episodes.csv`` (the four strategies on the `fine` grid, and the
+Reads ``results/strategies/episodes.csv`` (the five strategies on the `fine` grid, and the
 reference-speed baselines ``mpc_ps@V``/``mpc_ttd@V`` on its first crowds) and writes
 ``results/strategies/summary.md``:
 
-1. the four strategies on the crowds all four ran (the same crowds and perception errors):
+1. the five strategies on the crowds all five ran (the same crowds and perception errors):
    collisions, fast collisions (relative velocity >= 0.55 m/s, the paper's Fig. 5 threshold),
    severity (impact energy, share above ISO/TS 15066's chest limit), progress speed;
 2. every pair of strategies: exact McNemar on the paired outcomes, relative reduction with its
    paired bootstrap interval;
-3. the curb's target (fast collisions at least halved against MPC_TTD, collision count
-   significantly below MPC_PS's) and the winner of each metric;
+3. the curb's target for each curbed strategy (MPC_TTD_CURB, MPC_TTD_GENTLE: fast collisions at
+   least halved against MPC_TTD, collision count significantly below MPC_PS's) and the winner of
+   each metric;
 4. the reference-speed front and every strategy against it (``evaluation.metrics.front_comparison``:
    the nearest point by progress speed, McNemar on their common crowds).
 """
@@ -23,19 +24,18 @@ import numpy as np
 import pandas as pd
 
 from evaluation.metrics import front_comparison, mcnemar, relative_reduction, speed_front, wilson_interval
+from evaluation.report import markdown_table
 from evaluation.results import load_results
 from evaluation.severity import CHEST, impact_energy, permissible_speed
 
 HERE = Path(__file__).resolve().parent
-STRATEGIES = ("mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb")
+STRATEGIES = ("mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb", "mpc_ttd_gentle")
+CURBED = ("mpc_ttd_curb", "mpc_ttd_gentle")  # the strategies with the fast-collision target
 FAST = 0.55  # [m/s] relative velocity of a "fast" collision (the paper's Fig. 5 threshold)
 
 
 def _table(frame: pd.DataFrame) -> str:
-    lines = ["| " + " | ".join(str(c) for c in frame.columns) + " |",
-             "|" + "|".join("---" for _ in frame.columns) + "|"]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in frame.itertuples(index=False)]
-    return "\n".join(lines)
+    return markdown_table(frame, index=False)
 
 
 def _common(df: pd.DataFrame, policies: tuple[str, ...]) -> pd.DataFrame:
@@ -90,20 +90,23 @@ def pair_table(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def verdicts(df: pd.DataFrame) -> list[str]:
-    ttd, curb, ps = (df[df["policy"] == p] for p in ("mpc_ttd", "mpc_ttd_curb", "mpc_ps"))
-    f_ttd, f_curb = _fast(ttd), _fast(curb)
-    test = mcnemar(df, "mpc_ps", "mpc_ttd_curb")
-    halved = f_curb <= 0.5 * f_ttd
-    below = test.p_value < 0.05 and test.only_a > test.only_b
-    lines = [
-        f"* **The curb's target** (fast collisions at least halved against MPC_TTD, and significantly "
-        f"fewer collisions than MPC_PS): fast collisions {f_curb} vs MPC_TTD's {f_ttd} "
-        f"({100 * f_curb / max(f_ttd, 1):.0f} %: {'halved' if halved else 'not halved'}); collisions "
-        f"{int(curb['collided'].sum())} vs MPC_PS's {int(ps['collided'].sum())}, McNemar p = "
-        f"{test.p_value:.2g} ({test.only_a} crowds only MPC_PS collided, {test.only_b} only MPC_TTD_CURB): "
-        f"{'significantly below' if below else 'not significantly below'}. Target "
-        f"**{'met' if halved and below else 'not met'}**.",
-    ]
+    ttd, ps = (df[df["policy"] == p] for p in ("mpc_ttd", "mpc_ps"))
+    f_ttd = _fast(ttd)
+    lines = []
+    for name in CURBED:
+        curb = df[df["policy"] == name]
+        f_curb = _fast(curb)
+        test = mcnemar(df, "mpc_ps", name)
+        halved = f_curb <= 0.5 * f_ttd
+        below = test.p_value < 0.05 and test.only_a > test.only_b
+        lines.append(
+            f"* **The curb's target for {name.upper()}** (fast collisions at least halved against MPC_TTD, "
+            f"and significantly fewer collisions than MPC_PS): fast collisions {f_curb} vs MPC_TTD's {f_ttd} "
+            f"({100 * f_curb / max(f_ttd, 1):.0f} %: {'halved' if halved else 'not halved'}); collisions "
+            f"{int(curb['collided'].sum())} vs MPC_PS's {int(ps['collided'].sum())}, McNemar p = "
+            f"{test.p_value:.2g} ({test.only_a} crowds only MPC_PS collided, {test.only_b} only {name.upper()}): "
+            f"{'significantly below' if below else 'not significantly below'}. Target "
+            f"**{'met' if halved and below else 'not met'}**.")
     limit = permissible_speed(CHEST)
     per = {}
     for p in STRATEGIES:
@@ -169,7 +172,7 @@ def main() -> None:
         "(95 % Wilson interval); v_rel is the relative velocity at first contact; energy 0.5 mu v_n^2 "
         "from the closing (normal) speed, mu the reduced mass of HRP-2 (58 kg) and the chest's "
         f"effective mass ({CHEST.effective_mass:g} kg); progress speed = progress along +x / time.", "",
-        f"## The four strategies on the same {common['scenario'].nunique()} crowds", "",
+        f"## The {len(STRATEGIES)} strategies on the same {common['scenario'].nunique()} crowds", "",
         _table(strategy_table(common)), "",
         "## Pairwise comparisons (exact McNemar on the paired outcomes)", "",
         _table(pair_table(common)), "",
