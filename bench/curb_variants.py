@@ -24,7 +24,7 @@ import numpy as np
 FAST = 0.55
 
 
-def register(mode: str, speed: float, margin: float, placement: str) -> str:
+def register(mode: str, speed: float, margin: float, placement: str, window: float = float("inf")) -> str:
     """Register the variant; ``placement`` "below": each ``curb@k`` right below ``collision@k``
     (the registered hierarchy), "above": each ``curb@k`` right above ``collision@k`` (a slow
     contact preferred to a fast avoidance at that instant), "first": all curbs in one level right
@@ -33,7 +33,8 @@ def register(mode: str, speed: float, margin: float, placement: str) -> str:
     from baselines.mpc.hierarchy import Hierarchy, time_to_danger_curb
     from baselines.registry import Strategy, register_strategy, strategy_names
 
-    name = f"curb_{mode}_{speed:g}_m{margin:g}".replace(".", "p") + ("" if placement == "below" else f"_{placement}")
+    name = (f"curb_{mode}_{speed:g}_m{margin:g}".replace(".", "p") + ("" if placement == "below" else f"_{placement}")
+            + ("" if window == float("inf") else f"_w{window:g}".replace(".", "p")))
     if name in strategy_names():
         return name
 
@@ -51,7 +52,8 @@ def register(mode: str, speed: float, margin: float, placement: str) -> str:
         return Hierarchy(name, (("walking", "stop"),) + collisions + (("curb",), ("objectives",)))
 
     register_strategy(Strategy(name, hierarchy, f"MPC_TTD_CURB variant: {mode}, {speed:g} m/s, margin {margin:g} m",
-                               {"curb_mode": mode, "curb_speed": speed, "curb_margin": margin}))
+                               {"curb_mode": mode, "curb_speed": speed, "curb_margin": margin,
+                                "curb_window": window}))
     return name
 
 
@@ -67,6 +69,7 @@ def main() -> None:
     parser.add_argument("--speeds", default="0.1")
     parser.add_argument("--margins", default="0")
     parser.add_argument("--placements", default="below", help="below (registered), above, first, last")
+    parser.add_argument("--windows", default="inf", help="[s] curb only the instants this far ahead (inf: all)")
     parser.add_argument("--no-ps", action="store_true")
     parser.add_argument("--no-ttd", action="store_true")
     parser.add_argument("--report-only", action="store_true", help="only summarise the rows in --out")
@@ -86,7 +89,8 @@ def main() -> None:
         for speed in (float(v) for v in args.speeds.split(",")):
             for margin in (float(v) for v in args.margins.split(",")):
                 for placement in args.placements.split(","):
-                    names.append(register(mode, speed, margin, placement))
+                    for window in (float(v) for v in args.windows.split(",")):
+                        names.append(register(mode, speed, margin, placement, window))
     scenarios = paper_grid(args.k, args.seed, [int(v) for v in args.crowd_sizes.split(",")],
                            [float(v) for v in args.position_errors.split(",")],
                            [float(v) for v in args.velocity_errors.split(",")])

@@ -176,3 +176,23 @@ def test_gentle_never_trades_its_curb_for_time_to_danger():
         costs[name] = _relative_excess(step.plan, zones, gate)
     assert costs["mpc_ttd"] > 1e-3  # MPC_TTD does move fast relative to the person here
     assert costs["mpc_ttd_gentle"] <= 1e-9
+
+
+def test_curb_window_keeps_only_the_near_instants():
+    state = Plant(ROBOT, preset("fine")).initial_state()
+    zones = _zones()
+    vref = np.array([0.5, 0.0])
+    full = make_controller("mpc_ttd_curb", curb_mode="relative", curb_speed=0.4, curb_margin=0.3)
+    near = make_controller("mpc_ttd_curb", curb_mode="relative", curb_speed=0.4, curb_margin=0.3, curb_window=0.75)
+    pred = full.predicted_com(state, vref)
+    a, _, _ = full.model.blocks(state, zones, vref, pred, names=("curb",))
+    b, _, _ = near.model.blocks(state, zones, vref, pred, names=("curb",))
+    period = full.model.period
+    assert any(int(k.split("@")[1]) * period > 0.75 for k in a)  # the window does remove some
+    assert set(b) == {k for k in a if int(k.split("@")[1]) * period <= 0.75 + 1e-9} and b
+    for k in b:
+        np.testing.assert_array_equal(a[k].A, b[k].A)
+        np.testing.assert_array_equal(a[k].upper, b[k].upper)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ConfigError, match="curb_window"):
+            make_controller("mpc_ttd_curb", curb_window=bad)

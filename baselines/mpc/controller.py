@@ -77,6 +77,7 @@ class MPCController:
         curb_speed: float = 0.1,
         curb_mode: str = "towards",
         curb_margin: float = 0.0,
+        curb_window: float = float("inf"),
         tolerance: float = 1e-3,
     ) -> None:
         from baselines.lexls import backends
@@ -106,6 +107,9 @@ class MPCController:
         self.curb_speed = check_nonnegative("curb_speed", curb_speed)
         self.curb_mode = check_choice("curb_mode", curb_mode, CURB_MODES)
         self.curb_margin = check_nonnegative("curb_margin", curb_margin)
+        # [s] inf (every instant of the horizon) or a positive finite window
+        self.curb_window = (float("inf") if curb_window == float("inf")
+                            else check_positive("curb_window", curb_window))
         self.name = hierarchy.name if isinstance(hierarchy, Hierarchy) else hierarchy(1).name
         self._model: MPCModel | None = None
         self._plan: Plan | None = None
@@ -127,6 +131,7 @@ class MPCController:
             curb_speed=self.curb_speed,
             curb_mode=self.curb_mode,
             curb_margin=self.curb_margin,
+            curb_window=self.curb_window,
         )
         spec = self._hierarchy_spec
         self.hierarchy = spec if isinstance(spec, Hierarchy) else spec(discretisation.horizon)

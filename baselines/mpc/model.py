@@ -182,9 +182,11 @@ class MPCModel:
         curb_speed: float = 0.1,
         curb_mode: str = "towards",
         curb_margin: float = 0.0,
+        curb_window: float = float("inf"),
     ) -> None:
         self.robot = robot
         self.curb_margin = curb_margin  # [m] a row counts as unmet for the curb below this clearance
+        self.curb_window = curb_window  # [s] only the instants at most this far ahead are curbed
         self.curb_speed = curb_speed  # [m/s] the bound of block "curb"
         self.curb_mode = curb_mode  # "towards": the CoM's speed towards the person; "speed": |c_dot_x|, |c_dot_y|;
         # "relative": the CoM's velocity relative to each such person, in an octagon of inradius curb_speed
@@ -523,6 +525,8 @@ class MPCModel:
         vmy, vcy = maps[1]["v"]
         out: dict[str, Block] = {}
         for k in range(1, N + 1):
+            if k * self.period > self.curb_window + 1e-9:
+                break
             normal = rows.normal[k - 1]  # (P, 2)
             # the row on positions is n^T c_k >= lower + n^T (constant part of c_k), i.e.
             # n^T (c_k - z_k) >= sigma_k; the followed plan puts c_k at predicted[k]
