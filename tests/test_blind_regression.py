@@ -169,6 +169,8 @@ STRATEGIES = ROOT / "results" / "strategies" / "episodes.csv"
 @pytest.mark.parametrize("policy, scenario", [
     ("mpc_pfs", "z16-p0.300-v0.050-k0003-s084d6c37a4d8656b"),
     ("mpc_ttd_curb", "z24-p0.150-v0.050-k0011-s4a91f75bfb98eb73"),
+    ("mpc_ttd_gentle", "z32-p0.300-v0.050-k0003-s5c49c7e98f728b4e"),  # made at 450e793
+    ("mpc_ttd_gentle", "z32-p0.300-v0.000-k0098-s269081e7fc700b59"),  # made at c6732b7
 ])
 def test_committed_results_strategies_rows_are_reproduced(policy, scenario):
     """results/strategies (the strategies added to the paper's): short rows with perception

@@ -1,6 +1,6 @@
 """Summarise results/rl from its saved files only: ``python results/rl/summarise.py``.
 
-Reads the held-out evaluation ``results/rl/heldout/episodes.csv`` (the learned policy, the four
+Reads the held-out evaluation ``results/rl/heldout/episodes.csv`` (the learned policy, the five
 MPC strategies and the reference-speed front on the same crowds) and the training run's
 ``model.json`` and ``monitor.csv``, and writes ``results/rl/summary.md``:
 
@@ -30,7 +30,7 @@ from evaluation.report import markdown_table
 from evaluation.results import load_results
 
 HERE = Path(__file__).resolve().parent
-BASELINES = ("mpc_ttd", "mpc_ps", "mpc_ttd_curb", "mpc_pfs")
+BASELINES = ("mpc_ttd", "mpc_ps", "mpc_ttd_curb", "mpc_ttd_gentle", "mpc_pfs")
 FAST = 0.55  # [m/s] the paper's Fig. 5 threshold
 
 
