@@ -28,9 +28,10 @@ def register(mode: str, speed: float, margin: float, placement: str, window: flo
     """Register the variant; ``placement`` "below": each ``curb@k`` right below ``collision@k``
     (the registered hierarchy), "above": each ``curb@k`` right above ``collision@k`` (a slow
     contact preferred to a fast avoidance at that instant), "first": all curbs in one level right
-    below the walking constraints (above every collision level), "last": all curbs in one level below every collision level,
-    right above the objectives (the curb then never trades any collision avoidance)."""
-    from baselines.mpc.hierarchy import Hierarchy, time_to_danger_curb
+    below the walking constraints, above every collision level (MPC_TTD_GENTLE's hierarchy),
+    "last": all curbs in one level below every collision level, right above the objectives (the
+    curb then never trades any collision avoidance)."""
+    from baselines.mpc.hierarchy import Hierarchy, time_to_danger_curb, time_to_danger_gentle
     from baselines.registry import Strategy, register_strategy, strategy_names
 
     name = (f"curb_{mode}_{speed:g}_m{margin:g}".replace(".", "p") + ("" if placement == "below" else f"_{placement}")
@@ -46,9 +47,9 @@ def register(mode: str, speed: float, margin: float, placement: str, window: flo
             for k in range(1, horizon + 1):
                 levels += ((f"curb@{k}",), (f"collision@{k}",))
             return Hierarchy(name, levels + (("objectives",),))
+        if placement == "first":  # all curbs in one level above every collision level (MPC_TTD_GENTLE's)
+            return Hierarchy(name, time_to_danger_gentle(horizon).levels)
         collisions = tuple((f"collision@{k}",) for k in range(1, horizon + 1))
-        if placement == "first":  # all curbs in one level above every collision level
-            return Hierarchy(name, (("walking", "stop"), ("curb",)) + collisions + (("objectives",),))
         return Hierarchy(name, (("walking", "stop"),) + collisions + (("curb",), ("objectives",)))
 
     register_strategy(Strategy(name, hierarchy, f"MPC_TTD_CURB variant: {mode}, {speed:g} m/s, margin {margin:g} m",

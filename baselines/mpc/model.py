@@ -188,8 +188,7 @@ class MPCModel:
         self.curb_margin = curb_margin  # [m] a row counts as unmet for the curb below this clearance
         self.curb_window = curb_window  # [s] only the instants at most this far ahead are curbed
         self.curb_speed = curb_speed  # [m/s] the bound of block "curb"
-        self.curb_mode = curb_mode  # "towards": the CoM's speed towards the person; "speed": |c_dot_x|, |c_dot_y|;
-        # "relative": the CoM's velocity relative to each such person, in an octagon of inradius curb_speed
+        self.curb_mode = curb_mode  # what block "curb" bounds: one of controller.CURB_MODES (see block_curb)
         self.collision_margin = collision_margin
         self.rest_speed = rest_speed
         self.reaction_time = reaction_time  # [s] tau_h of passive friendly safety (block "friendly")
