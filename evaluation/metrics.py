@@ -40,6 +40,7 @@ __all__ = [
     "paired_flags",
     "mcnemar",
     "relative_reduction",
+    "holm",
     "contact_summary",
     "speed_front",
     "front_comparison",
@@ -296,6 +297,29 @@ def relative_reduction(
         n_boot=n_boot,
         undefined_resamples=int(n_boot - defined.sum()),
     )
+
+
+def holm(p_values: dict[str, float]) -> dict[str, float]:
+    """Holm's step-down adjustment of a family of p-values (strong family-wise error control).
+
+    The ``i``-th smallest of ``m`` p-values is multiplied by ``m - i`` (``i`` from 0), the results made
+    non-decreasing in that order and capped at 1. Rejecting where the adjusted value is below
+    ``alpha`` controls the probability of any false rejection at ``alpha``. Use it when several
+    policies are each tested against the same baseline (e.g. several learned layers against
+    MPC_TTD). Returns the adjusted values under the same keys.
+    """
+    if not isinstance(p_values, dict) or not p_values:
+        raise ConfigError(f"holm needs a non-empty dict of name -> p-value, got {p_values!r}")
+    for name, value in p_values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not 0.0 <= float(value) <= 1.0:
+            raise ConfigError(f"p-value of {name!r} must be a number in [0, 1], got {value!r}")
+    order = sorted(p_values, key=lambda name: float(p_values[name]))
+    adjusted: dict[str, float] = {}
+    running = 0.0
+    for i, name in enumerate(order):
+        running = max(running, min(1.0, (len(order) - i) * float(p_values[name])))
+        adjusted[name] = running
+    return {name: adjusted[name] for name in p_values}
 
 
 def contact_summary(df: pd.DataFrame) -> pd.DataFrame:

@@ -117,6 +117,19 @@ def test_mcnemar_pairs_only_shared_scenarios_and_checks_policies():
         mcnemar(df, "A", "C")
 
 
+def test_holm_adjustment_by_hand_and_bad_input():
+    from evaluation.metrics import holm
+
+    # sorted 0.01, 0.03, 0.04 -> 3 * 0.01, max(0.03, 2 * 0.03), max(0.06, 1 * 0.04)
+    assert holm({"a": 0.01, "b": 0.04, "c": 0.03}) == pytest.approx({"a": 0.03, "b": 0.06, "c": 0.06})
+    assert list(holm({"b": 0.5, "a": 0.2})) == ["b", "a"]  # the caller's order is kept
+    assert holm({"a": 0.6, "b": 0.7}) == {"a": 1.0, "b": 1.0}  # capped at 1
+    assert holm({"only": 0.02}) == {"only": 0.02}
+    for bad in ({}, {"a": 1.5}, {"a": float("nan")}, {"a": True}, [0.1]):
+        with pytest.raises(ConfigError):
+            holm(bad)
+
+
 def test_relative_reduction_value_and_paired_bootstrap():
     df = flags_table(3, 8, 2, 7)
     red = relative_reduction(df, "A", "B", n_boot=20_000, seed=1)

@@ -1,31 +1,36 @@
 """Summarise results/rl from its saved files only: ``python results/rl/summarise.py``.
 
-Reads the held-out evaluation ``results/rl/heldout/episodes.csv`` (the learned policy, the five
-MPC strategies and the reference-speed front on the same crowds) and the training run's
-``model.json`` and ``monitor.csv``, and writes ``results/rl/summary.md``:
+Reads the held-out evaluation ``results/rl/heldout/episodes.csv`` (every learned policy, the
+five MPC strategies and the reference-speed front on the same crowds) and each training run's
+``model.json`` and ``monitor.csv`` (every directory of ``results/rl`` with a ``model.json``), and
+writes ``results/rl/summary.md``:
 
 1. every policy on the crowds all of them ran: collisions, fast collisions (relative velocity
    >= 0.55 m/s), median relative velocity, mean (walking) speed, progress speed;
-2. the learned policy against each MPC strategy: exact McNemar, paired bootstrap reduction;
-3. the issue's aim, condition by condition (significantly fewer collisions than MPC_TTD, an equal
-   or higher mean speed, outside the speed-matched front, no more fast collisions than MPC_TTD);
-4. the learned policy against the front (``evaluation.metrics.front_comparison``);
+2. each learned policy against each MPC strategy: exact McNemar, paired bootstrap reduction;
+3. the issue's aim for each learned policy, condition by condition (significantly fewer
+   collisions than MPC_TTD, an equal or higher mean speed, outside the speed-matched front, no
+   more fast collisions than MPC_TTD), with Holm's correction over the learned policies' tests
+   against MPC_TTD when there are several (each run is one try at the aim);
+4. the learned policies against the front (``evaluation.metrics.front_comparison``);
 5. the same comparison per crowd size and per perception-error condition (descriptive);
-6. the compute spent on training (timesteps, wall time, steps/s) and the training curve's start
-   and end (collision rate over training episodes).
+6. the compute spent on each training run (timesteps, wall time, steps/s; the Lagrange multiplier
+   of a constrained run) and its training curve's start and end (collision rate over training
+   episodes).
 
-``--heldout DIR`` and ``--run DIR`` point elsewhere (e.g. at another experiment).
+``--heldout DIR`` and ``--run DIR`` (repeatable) point elsewhere (e.g. at another experiment).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 from pathlib import Path
 
 import pandas as pd
 
-from evaluation.metrics import front_comparison, mcnemar, relative_reduction, speed_front
+from evaluation.metrics import front_comparison, holm, mcnemar, relative_reduction, speed_front
 from evaluation.report import markdown_table
 from evaluation.results import load_results
 
@@ -84,10 +89,12 @@ def pair_table(df: pd.DataFrame, learned: str) -> pd.DataFrame:
     return pd.DataFrame.from_records(records)
 
 
-def aim(df: pd.DataFrame, learned: str) -> list[str]:
+def aim(df: pd.DataFrame, learned: str, p_adjusted: float | None = None) -> list[str]:
     rl, ttd = df[df["policy"] == learned], df[df["policy"] == "mpc_ttd"]
     test = mcnemar(df, "mpc_ttd", learned)
-    fewer = test.p_value < 0.05 and test.only_a > test.only_b
+    p = test.p_value if p_adjusted is None else p_adjusted
+    fewer = p < 0.05 and test.only_a > test.only_b
+    adjusted = "" if p_adjusted is None else f" (Holm-adjusted over the learned policies: {p_adjusted:.2g})"
     speed_rl, speed_ttd = rl["mean_speed"].mean(), ttd["mean_speed"].mean()
     prog_rl, prog_ttd = rl["progress_speed"].mean(), ttd["progress_speed"].mean()
     comp = front_comparison(df[df["policy"].isin((learned,)) | df["policy"].str.contains("@")])
@@ -96,7 +103,7 @@ def aim(df: pd.DataFrame, learned: str) -> list[str]:
     checks = [
         (f"significantly fewer collisions than MPC_TTD (McNemar p < 0.05): {int(rl['collided'].sum())} vs "
          f"{int(ttd['collided'].sum())}, {test.only_b} crowds only the learned policy collided, {test.only_a} only "
-         f"MPC_TTD, p = {test.p_value:.2g}", fewer),
+         f"MPC_TTD, p = {test.p_value:.2g}{adjusted}", fewer),
         (f"an equal or higher mean speed, both walking and progress (the stricter reading): walking {speed_rl:.3f} vs "
          f"{speed_ttd:.3f} m/s, progress {prog_rl:.3f} vs {prog_ttd:.3f} m/s", speed_rl >= speed_ttd and prog_rl >= prog_ttd),
         (f"outside the baselines' speed-matched front: {verdict}", verdict == "outside the front"),
@@ -108,12 +115,12 @@ def aim(df: pd.DataFrame, learned: str) -> list[str]:
     return lines
 
 
-def front_tables(df: pd.DataFrame, learned: str) -> tuple[pd.DataFrame, pd.DataFrame]:
+def front_tables(df: pd.DataFrame, learned: tuple[str, ...]) -> tuple[pd.DataFrame, pd.DataFrame]:
     front = speed_front(df).reset_index()
     if front.empty:
         return front, front
     front = front[["policy", "episodes", "progress speed [m/s]", "rate [%]", "95 % low", "95 % high"]]
-    comp = front_comparison(df[df["policy"].isin((learned,) + BASELINES) | df["policy"].str.contains("@")]).reset_index()
+    comp = front_comparison(df[df["policy"].isin(learned + BASELINES) | df["policy"].str.contains("@")]).reset_index()
     for frame in (front, comp):
         for col in frame.columns:
             if "speed" in col:
@@ -153,6 +160,13 @@ def training(run: Path) -> list[str]:
         f"* Compute: **{meta['num_timesteps']:,} timesteps** ({len(monitor):,} training episodes) in "
         f"{compute}; status: {info['status']}).",
     ]
+    if meta["algo"] == "ppo_lagrangian":
+        args = meta["algo_kwargs"]
+        lines.append(
+            f"* Constraint: expected collisions per episode <= {args.get('cost_limit')} (dual step "
+            f"{args.get('lambda_lr')}, initial multiplier {args.get('lambda_init', 0)}); multiplier at the end: "
+            f"{info.get('lagrange_multiplier', float('nan')):.2f}."
+        )
     if len(monitor) >= 200:
         head, tail = monitor.head(500), monitor.tail(500)
         lines.append(
@@ -163,47 +177,71 @@ def training(run: Path) -> list[str]:
     return lines
 
 
+def runs_of(paths: list[str] | None) -> list[Path]:
+    if paths:
+        return [Path(p) for p in paths]
+    return sorted(p.parent for p in HERE.glob("*/model.json"))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--heldout", default=str(HERE / "heldout"))
-    parser.add_argument("--run", default=str(HERE / "ppo_grid"))
+    parser.add_argument("--run", action="append", help="a training run directory (repeatable; default: every "
+                        "directory of results/rl with a model.json)")
     parser.add_argument("--out", default=str(HERE / "summary.md"))
     args = parser.parse_args()
     df = load_results(Path(args.heldout) / "episodes.csv")
     learned = learned_policies(df)
-    if len(learned) != 1:
-        raise SystemExit(f"expected one learned policy in {args.heldout}, found {list(learned)}")
-    (name,) = learned
-    present = tuple(p for p in (name,) + BASELINES if p in set(df["policy"]))
+    if not learned:
+        raise SystemExit(f"no learned policy in {args.heldout}")
+    present = tuple(p for p in learned + BASELINES if p in set(df["policy"]))
     points = tuple(p for p in dict.fromkeys(df["policy"]) if "@" in p)
     common = _common(df, present + points)
     strategies = _common(df, present)
-    front, comp = front_tables(common, name)
+    front, comp = front_tables(common, learned)
+    several = len(learned) > 1
+    adjusted = holm({name: mcnemar(common, "mpc_ttd", name).p_value for name in learned}) if several else {}
     parts = [
         "# results/rl: summary", "",
         "Written by `results/rl/summarise.py` from the saved files only. Held-out crowds: the evaluation "
         "grid of seed 0 (no training or validation crowd, `agents.seeds`), `fine` preset, blind crowd, 20 s "
         "episodes ending at the first contact. Mean (walking) speed = walked distance / time; progress "
         "speed = progress along +x / time (the front's axis).", "",
-        "## Training", "", *training(Path(args.run)), "",
+        "## Training", "",
+    ]
+    for run in runs_of(args.run):
+        parts += [*training(run), ""]
+    parts += [
         f"## Every policy on the same {strategies['scenario'].nunique()} held-out crowds", "",
         _table(policy_table(strategies, present)), "",
-        f"## {name} against each MPC strategy (exact McNemar on the paired outcomes)", "",
-        _table(pair_table(strategies, name)), "",
-        "Reduction = 100 (C_baseline - C_learned) / C_baseline, paired bootstrap 95 % interval.", "",
-        "## The aim", "", *aim(common, name), "",
     ]
+    for name in learned:
+        parts += [
+            f"## {name} against each MPC strategy (exact McNemar on the paired outcomes)", "",
+            _table(pair_table(strategies, name)), "",
+            "Reduction = 100 (C_baseline - C_learned) / C_baseline, paired bootstrap 95 % interval.", "",
+        ]
+    if several:
+        parts += ["## The learned policies against each other", ""]
+        for a, b in itertools.combinations(learned, 2):
+            test = mcnemar(strategies, a, b)
+            parts.append(f"* {a} vs {b}: {test.pairs} pairs, only {a} collided on {test.only_a}, only {b} on "
+                         f"{test.only_b}, McNemar p = {test.p_value:.2g}.")
+        parts.append("")
+    for name in learned:
+        parts += [f"## The aim: {name}", "", *aim(common, name, adjusted.get(name)), ""]
     if not front.empty:
         parts += [
             f"## The speed-matched front (on the {common['scenario'].nunique()} crowds every point ran)", "",
             _table(front), "", _table(comp), "",
         ]
-    parts += [
-        "## Per crowd size (descriptive: 180 crowds each, no correction for multiple tests)", "",
-        _table(breakdown(strategies, name, "crowd_size")), "",
-        "## Per perception error [m] (position)", "",
-        _table(breakdown(strategies, name, "position_error")), "",
-    ]
+    for name in learned:
+        parts += [
+            f"## {name} per crowd size (descriptive: 180 crowds each, no correction for multiple tests)", "",
+            _table(breakdown(strategies, name, "crowd_size")), "",
+            f"## {name} per perception error [m] (position)", "",
+            _table(breakdown(strategies, name, "position_error")), "",
+        ]
     text = "\n".join(parts)
     Path(args.out).write_text(text, encoding="utf-8")
     print(text)
