@@ -131,6 +131,29 @@ def front_tables(df: pd.DataFrame, learned: tuple[str, ...]) -> tuple[pd.DataFra
     return front, comp
 
 
+def headroom(df: pd.DataFrame) -> list[str]:
+    """What a layer that picks one constant reference speed per crowd could do with hindsight.
+
+    MPC_TTD at its nominal 0.5 m/s and at each reference speed of the front ran on the same crowds;
+    a crowd counts as avoidable when at least one of those speeds avoids it. No policy can know
+    which speed that is in advance: this is an upper bound on what speed selection alone gains,
+    not a target."""
+    family = [p for p in dict.fromkeys(df["policy"]) if p == "mpc_ttd" or p.startswith("mpc_ttd@")]
+    if len(family) < 2:
+        return []
+    sub = _common(df, tuple(family))
+    table = sub.pivot_table(index="scenario", columns="policy", values="collided", aggfunc="first").astype(bool)
+    ttd = int(table["mpc_ttd"].sum())
+    oracle = int(table.all(axis=1).sum())
+    speeds = ", ".join(p.split("@")[1] for p in family if "@" in p)
+    return [
+        f"* On {len(table)} crowds, MPC_TTD collides on {ttd}. With hindsight, choosing per crowd the best of "
+        f"its nominal 0.5 m/s and the reference speeds {speeds} m/s, it would collide on {oracle} "
+        f"({100 * (ttd - oracle) / ttd:.0f} % fewer). No policy knows that choice in advance: this bounds what "
+        "constant speed selection could gain, it is not a target.",
+    ]
+
+
 def breakdown(df: pd.DataFrame, learned: str, key: str) -> pd.DataFrame:
     records = []
     for value, sub in df.groupby(key):
@@ -235,6 +258,9 @@ def main() -> None:
             f"## The speed-matched front (on the {common['scenario'].nunique()} crowds every point ran)", "",
             _table(front), "", _table(comp), "",
         ]
+        room = headroom(common)
+        if room:
+            parts += ["## Headroom of speed selection (hindsight, descriptive)", "", *room, ""]
     for name in learned:
         parts += [
             f"## {name} per crowd size (descriptive: 180 crowds each, no correction for multiple tests)", "",
