@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from evaluation.metrics import mcnemar, relative_reduction
+from evaluation.metrics import FAST_COLLISION_SPEED, mcnemar, relative_reduction
 
 __all__ = [
     "Finding",
@@ -48,7 +48,7 @@ NOT_APPLICABLE = "not applicable"
 
 MIN_COLLISIONS = 5  # [-] collisions per policy below which findings 2 and 4 are not judged
 EARLY_TIME = 5.0  # [s] finding 1
-PEOPLE_SPEED_MARGIN = 0.55  # [m/s] the people's 0.5 m/s plus a 10 % margin (finding 4)
+PEOPLE_SPEED_MARGIN = FAST_COLLISION_SPEED  # [m/s] the people's 0.5 m/s plus a 10 % margin (finding 4)
 SIGNIFICANCE = 0.05  # finding 3
 PAPER_REDUCTION = 8.0  # [%] finding 3
 

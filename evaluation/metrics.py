@@ -41,6 +41,9 @@ __all__ = [
     "mcnemar",
     "relative_reduction",
     "holm",
+    "FAST_COLLISION_SPEED",
+    "fast_collisions",
+    "common_scenarios",
     "contact_summary",
     "speed_front",
     "front_comparison",
@@ -297,6 +300,31 @@ def relative_reduction(
         n_boot=n_boot,
         undefined_resamples=int(n_boot - defined.sum()),
     )
+
+
+#: [m/s] relative velocity from which a collision counts as fast: the people's 0.5 m/s plus 10 %
+#: (the paper's Fig. 5 threshold; ``evaluation.findings.PEOPLE_SPEED_MARGIN``).
+FAST_COLLISION_SPEED = 0.55
+
+
+def fast_collisions(df: pd.DataFrame, threshold: float = FAST_COLLISION_SPEED) -> int:
+    """Number of rows of ``df`` that collided at a relative velocity >= ``threshold`` [m/s]."""
+    _check_frame(df, ("collided", "relative_velocity"))
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.floating)) or not math.isfinite(threshold) or threshold < 0:
+        raise ConfigError(f"threshold must be a finite number >= 0 [m/s], got {threshold!r}")
+    return int((df["collided"].astype(bool) & (df["relative_velocity"] >= threshold)).sum())
+
+
+def common_scenarios(df: pd.DataFrame, policies: Sequence[str]) -> pd.DataFrame:
+    """The rows of ``policies`` on the scenarios that every one of them ran (for paired tables)."""
+    _check_frame(df, ("policy", "scenario"))
+    policies = tuple(dict.fromkeys(policies))
+    missing = [name for name in policies if name not in set(df["policy"])]
+    if missing:
+        raise ConfigError(f"policies {missing} are not in the results; present: {_policies(df)}")
+    sub = df[df["policy"].isin(policies)]
+    counts = sub.groupby("scenario")["policy"].nunique()
+    return sub[sub["scenario"].isin(counts[counts == len(policies)].index)]
 
 
 def holm(p_values: dict[str, float]) -> dict[str, float]:

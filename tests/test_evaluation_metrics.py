@@ -117,6 +117,26 @@ def test_mcnemar_pairs_only_shared_scenarios_and_checks_policies():
         mcnemar(df, "A", "C")
 
 
+def test_fast_collisions_and_common_scenarios():
+    from evaluation.metrics import FAST_COLLISION_SPEED, common_scenarios, fast_collisions
+
+    df = table({"A": [(True, 1.0, 0.2), (True, 2.0, 0.55), (True, 3.0, 0.9), (False, 0, 0)],
+                "B": [(True, 1.0, 0.6), (False, 0, 0)]})
+    assert FAST_COLLISION_SPEED == 0.55
+    a = df[df["policy"] == "A"]
+    assert fast_collisions(a) == 2  # 0.55 counts (>=); the non-collided row's NaN never does
+    assert fast_collisions(a, threshold=0.1) == 3 and fast_collisions(df) == 3
+    with pytest.raises(ConfigError, match="threshold"):
+        fast_collisions(a, threshold=-1)
+    with pytest.raises(ConfigError, match="lacks columns"):
+        fast_collisions(a.drop(columns="relative_velocity"))
+    common = common_scenarios(df, ("A", "B"))
+    assert sorted(set(common["scenario"])) == ["s000", "s001"] and len(common) == 4
+    assert len(common_scenarios(df, ("A", "A"))) == 4  # a repeated name counts once
+    with pytest.raises(ConfigError, match="not in the results"):
+        common_scenarios(df, ("A", "C"))
+
+
 def test_holm_adjustment_by_hand_and_bad_input():
     from evaluation.metrics import holm
 

@@ -30,27 +30,26 @@ from pathlib import Path
 
 import pandas as pd
 
-from evaluation.metrics import front_comparison, holm, mcnemar, relative_reduction, speed_front
+from evaluation.metrics import (
+    FAST_COLLISION_SPEED,
+    common_scenarios,
+    fast_collisions,
+    front_comparison,
+    holm,
+    mcnemar,
+    relative_reduction,
+    speed_front,
+)
 from evaluation.report import markdown_table
 from evaluation.results import load_results
 
 HERE = Path(__file__).resolve().parent
 BASELINES = ("mpc_ttd", "mpc_ps", "mpc_ttd_curb", "mpc_ttd_gentle", "mpc_pfs")
-FAST = 0.55  # [m/s] the paper's Fig. 5 threshold
+FAST = FAST_COLLISION_SPEED  # [m/s] the paper's Fig. 5 threshold
 
 
 def _table(frame: pd.DataFrame) -> str:
     return markdown_table(frame, index=False)
-
-
-def _fast(d: pd.DataFrame) -> int:
-    return int((d["collided"] & (d["relative_velocity"] >= FAST)).sum())
-
-
-def _common(df: pd.DataFrame, policies: tuple[str, ...]) -> pd.DataFrame:
-    sub = df[df["policy"].isin(policies)]
-    counts = sub.groupby("scenario")["policy"].nunique()
-    return sub[sub["scenario"].isin(counts[counts == len(policies)].index)]
 
 
 def learned_policies(df: pd.DataFrame) -> tuple[str, ...]:
@@ -65,7 +64,7 @@ def policy_table(df: pd.DataFrame, policies: tuple[str, ...]) -> pd.DataFrame:
         n, c = len(d), int(d["collided"].sum())
         records.append({
             "policy": policy, "crowds": n, "collisions": c, "rate [%]": f"{100 * c / n:.1f}",
-            f"fast (>= {FAST:g} m/s)": _fast(d),
+            f"fast (>= {FAST:g} m/s)": fast_collisions(d),
             "median v_rel [m/s]": f"{hit['relative_velocity'].median():.3f}",
             "median t_coll [s]": f"{hit['collision_time'].median():.1f}",
             "mean speed [m/s]": f"{d['mean_speed'].mean():.3f}",
@@ -99,7 +98,7 @@ def aim(df: pd.DataFrame, learned: str, p_adjusted: float | None = None) -> list
     prog_rl, prog_ttd = rl["progress_speed"].mean(), ttd["progress_speed"].mean()
     comp = front_comparison(df[df["policy"].isin((learned,)) | df["policy"].str.contains("@")])
     verdict = str(comp.loc[learned, "verdict"]) if learned in comp.index else "no front in the file"
-    f_rl, f_ttd = _fast(rl), _fast(ttd)
+    f_rl, f_ttd = fast_collisions(rl), fast_collisions(ttd)
     checks = [
         (f"significantly fewer collisions than MPC_TTD (McNemar p < 0.05): {int(rl['collided'].sum())} vs "
          f"{int(ttd['collided'].sum())}, {test.only_b} crowds only the learned policy collided, {test.only_a} only "
@@ -141,7 +140,7 @@ def headroom(df: pd.DataFrame) -> list[str]:
     family = [p for p in dict.fromkeys(df["policy"]) if p == "mpc_ttd" or p.startswith("mpc_ttd@")]
     if len(family) < 2:
         return []
-    sub = _common(df, tuple(family))
+    sub = common_scenarios(df, tuple(family))
     table = sub.pivot_table(index="scenario", columns="policy", values="collided", aggfunc="first").astype(bool)
     ttd = int(table["mpc_ttd"].sum())
     oracle = int(table.all(axis=1).sum())
@@ -164,7 +163,7 @@ def breakdown(df: pd.DataFrame, learned: str, key: str) -> pd.DataFrame:
             "learned collisions": int(rl["collided"].sum()), "MPC_TTD collisions": int(ttd["collided"].sum()),
             "only learned / only MPC_TTD": f"{test.only_b} / {test.only_a}", "McNemar p": f"{test.p_value:.2g}",
             "learned / MPC_TTD mean speed [m/s]": f"{rl['mean_speed'].mean():.3f} / {ttd['mean_speed'].mean():.3f}",
-            "learned / MPC_TTD fast": f"{_fast(rl)} / {_fast(ttd)}",
+            "learned / MPC_TTD fast": f"{fast_collisions(rl)} / {fast_collisions(ttd)}",
         })
     return pd.DataFrame.from_records(records)
 
@@ -219,8 +218,8 @@ def main() -> None:
         raise SystemExit(f"no learned policy in {args.heldout}")
     present = tuple(p for p in learned + BASELINES if p in set(df["policy"]))
     points = tuple(p for p in dict.fromkeys(df["policy"]) if "@" in p)
-    common = _common(df, present + points)
-    strategies = _common(df, present)
+    common = common_scenarios(df, present + points)
+    strategies = common_scenarios(df, present)
     front, comp = front_tables(common, learned)
     several = len(learned) > 1
     adjusted = holm({name: mcnemar(common, "mpc_ttd", name).p_value for name in learned}) if several else {}

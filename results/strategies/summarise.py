@@ -23,7 +23,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from evaluation.metrics import front_comparison, mcnemar, relative_reduction, speed_front, wilson_interval
+from evaluation.metrics import (
+    FAST_COLLISION_SPEED,
+    common_scenarios,
+    fast_collisions,
+    front_comparison,
+    mcnemar,
+    relative_reduction,
+    speed_front,
+    wilson_interval,
+)
 from evaluation.report import markdown_table
 from evaluation.results import load_results
 from evaluation.severity import CHEST, impact_energy, permissible_speed
@@ -31,22 +40,11 @@ from evaluation.severity import CHEST, impact_energy, permissible_speed
 HERE = Path(__file__).resolve().parent
 STRATEGIES = ("mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb", "mpc_ttd_gentle")
 CURBED = ("mpc_ttd_curb", "mpc_ttd_gentle")  # the strategies with the fast-collision target
-FAST = 0.55  # [m/s] relative velocity of a "fast" collision (the paper's Fig. 5 threshold)
+FAST = FAST_COLLISION_SPEED  # [m/s] relative velocity of a "fast" collision (the paper's Fig. 5 threshold)
 
 
 def _table(frame: pd.DataFrame) -> str:
     return markdown_table(frame, index=False)
-
-
-def _common(df: pd.DataFrame, policies: tuple[str, ...]) -> pd.DataFrame:
-    """The rows of ``policies`` on the scenarios every one of them ran."""
-    sub = df[df["policy"].isin(policies)]
-    counts = sub.groupby("scenario")["policy"].nunique()
-    return sub[sub["scenario"].isin(counts[counts == len(policies)].index)]
-
-
-def _fast(d: pd.DataFrame) -> int:
-    return int((d["collided"] & (d["relative_velocity"] >= FAST)).sum())
 
 
 def strategy_table(df: pd.DataFrame) -> pd.DataFrame:
@@ -62,7 +60,7 @@ def strategy_table(df: pd.DataFrame) -> pd.DataFrame:
         records.append({
             "strategy": policy, "crowds": n, "collisions": c,
             "rate [%] (95 % CI)": f"{100 * c / n:.1f} ({100 * low:.1f}-{100 * high:.1f})",
-            f"fast (v_rel >= {FAST:g} m/s)": _fast(d),
+            f"fast (v_rel >= {FAST:g} m/s)": fast_collisions(d),
             "median v_rel [m/s]": f"{hit['relative_velocity'].median():.2f}",
             "mean energy [J]": f"{np.nanmean(energy):.2f}",
             f"closing > {limit:.2f} m/s [% of coll.]": f"{100 * above / max(c, 1):.1f}",
@@ -84,18 +82,18 @@ def pair_table(df: pd.DataFrame) -> pd.DataFrame:
                 "A": a, "B": b, "pairs": test.pairs, "only A collided": test.only_a,
                 "only B collided": test.only_b, "McNemar p": f"{test.p_value:.2g}",
                 "reduction B vs A [%] (95 % CI)": f"{red.reduction:.1f} ({red.ci_low:.1f} to {red.ci_high:.1f})",
-                "fast A / B": f"{_fast(da)} / {_fast(db)}",
+                "fast A / B": f"{fast_collisions(da)} / {fast_collisions(db)}",
             })
     return pd.DataFrame.from_records(records)
 
 
 def verdicts(df: pd.DataFrame) -> list[str]:
     ttd, ps = (df[df["policy"] == p] for p in ("mpc_ttd", "mpc_ps"))
-    f_ttd = _fast(ttd)
+    f_ttd = fast_collisions(ttd)
     lines = []
     for name in CURBED:
         curb = df[df["policy"] == name]
-        f_curb = _fast(curb)
+        f_curb = fast_collisions(curb)
         test = mcnemar(df, "mpc_ps", name)
         halved = f_curb <= 0.5 * f_ttd
         below = test.p_value < 0.05 and test.only_a > test.only_b
@@ -114,7 +112,7 @@ def verdicts(df: pd.DataFrame) -> list[str]:
         hit = d[d["collided"]]
         per[p] = {
             "fewest collisions": int(d["collided"].sum()),
-            f"fewest fast collisions (v_rel >= {FAST:g} m/s)": _fast(d),
+            f"fewest fast collisions (v_rel >= {FAST:g} m/s)": fast_collisions(d),
             "lowest mean impact energy": float(np.nanmean(impact_energy(hit["normal_speed"].to_numpy()))),
             f"fewest collisions closing above {limit:.2f} m/s": int((hit["normal_speed"] > limit).sum()),
             "latest median collision time": -float(hit["collision_time"].median()),
@@ -142,7 +140,7 @@ def front_tables(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     points = tuple(p for p in dict.fromkeys(df["policy"]) if "@" in p)
     if not points:
         return pd.DataFrame(), pd.DataFrame()
-    df = _common(df, points + STRATEGIES)
+    df = common_scenarios(df, points + STRATEGIES)
     front = speed_front(df)
     if front.empty:
         return front, front
@@ -164,7 +162,7 @@ def front_tables(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
 def main() -> None:
     df = load_results(HERE / "episodes.csv")
     df = df[df["preset"] == "fine"]
-    common = _common(df, STRATEGIES)
+    common = common_scenarios(df, STRATEGIES)
     parts = [
         "# results/strategies: summary", "",
         "Written by `results/strategies/summarise.py` from the saved episodes only. `fine` preset, "
