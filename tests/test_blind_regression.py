@@ -176,3 +176,24 @@ def test_committed_results_strategies_rows_are_reproduced(policy, scenario):
     """results/strategies (the strategies added to the paper's): short rows with perception
     errors re-run with the default settings."""
     _rerun_with_default_settings(STRATEGIES, policy, scenario)
+
+
+HELDOUT = ROOT / "results" / "rl" / "heldout" / "episodes.csv"
+
+
+@pytest.mark.skipif(not HELDOUT.exists(), reason="results/rl/heldout is not in this checkout")
+@pytest.mark.parametrize("run, policy, scenario", [
+    ("lagrangian_grid", "ppo_lagrangian_mpc_ttd", "z32-p0.300-v0.000-k0019-s361dc5a1d5b9e226"),  # made at d5541a1
+    ("lagrangian_grid", "ppo_lagrangian_mpc_ttd", "z32-p0.150-v0.100-k0007-s7019da6ab10f1d3d"),
+    ("ppo_grid", "ppo_mpc_ttd", "z32-p0.300-v0.000-k0019-s361dc5a1d5b9e226"),  # made at 770d25b
+])
+def test_committed_heldout_rows_of_the_learned_layers_are_reproduced(run, policy, scenario):
+    """results/rl/heldout: a committed model's short rows with perception errors, re-run through
+    the model file, give the committed row (settings digest included)."""
+    pytest.importorskip("stable_baselines3")
+    row, s = _committed_row(HELDOUT, policy, scenario)
+    new = run_episode(str(ROOT / "results" / "rl" / run / "model.zip"), s, "fine")
+    assert new["policy"] == policy
+    for column, value in new.items():
+        if column != "wall_time":
+            _assert_same(column, row[column], value)
