@@ -26,7 +26,7 @@ import pandas as pd
 from scipy import stats
 
 from ttd_gym.errors import ConfigError
-from ttd_gym.validation import check_int
+from ttd_gym.validation import check_finite, check_int, check_nonnegative
 
 __all__ = [
     "CONDITION_COLUMNS",
@@ -310,8 +310,7 @@ FAST_COLLISION_SPEED = 0.55
 def fast_collisions(df: pd.DataFrame, threshold: float = FAST_COLLISION_SPEED) -> int:
     """Number of rows of ``df`` that collided at a relative velocity >= ``threshold`` [m/s]."""
     _check_frame(df, ("collided", "relative_velocity"))
-    if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.floating)) or not math.isfinite(threshold) or threshold < 0:
-        raise ConfigError(f"threshold must be a finite number >= 0 [m/s], got {threshold!r}")
+    threshold = check_nonnegative("threshold [m/s]", threshold)
     return int((df["collided"].astype(bool) & (df["relative_velocity"] >= threshold)).sum())
 
 
@@ -338,14 +337,14 @@ def holm(p_values: dict[str, float]) -> dict[str, float]:
     """
     if not isinstance(p_values, dict) or not p_values:
         raise ConfigError(f"holm needs a non-empty dict of name -> p-value, got {p_values!r}")
-    for name, value in p_values.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not 0.0 <= float(value) <= 1.0:
-            raise ConfigError(f"p-value of {name!r} must be a number in [0, 1], got {value!r}")
-    order = sorted(p_values, key=lambda name: float(p_values[name]))
+    values = {name: check_finite(f"p-value of {name!r}", value) for name, value in p_values.items()}
+    for name, value in values.items():
+        if not 0.0 <= value <= 1.0:
+            raise ConfigError(f"p-value of {name!r} must be in [0, 1], got {value!r}")
     adjusted: dict[str, float] = {}
     running = 0.0
-    for i, name in enumerate(order):
-        running = max(running, min(1.0, (len(order) - i) * float(p_values[name])))
+    for i, name in enumerate(sorted(values, key=values.get)):
+        running = max(running, min(1.0, (len(values) - i) * values[name]))
         adjusted[name] = running
     return {name: adjusted[name] for name in p_values}
 

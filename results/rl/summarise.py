@@ -45,7 +45,6 @@ from evaluation.results import load_results
 
 HERE = Path(__file__).resolve().parent
 BASELINES = ("mpc_ttd", "mpc_ps", "mpc_ttd_curb", "mpc_ttd_gentle", "mpc_pfs")
-FAST = FAST_COLLISION_SPEED  # [m/s] the paper's Fig. 5 threshold
 
 
 def _table(frame: pd.DataFrame) -> str:
@@ -64,7 +63,7 @@ def policy_table(df: pd.DataFrame, policies: tuple[str, ...]) -> pd.DataFrame:
         n, c = len(d), int(d["collided"].sum())
         records.append({
             "policy": policy, "crowds": n, "collisions": c, "rate [%]": f"{100 * c / n:.1f}",
-            f"fast (>= {FAST:g} m/s)": fast_collisions(d),
+            f"fast (>= {FAST_COLLISION_SPEED:g} m/s)": fast_collisions(d),
             "median v_rel [m/s]": f"{hit['relative_velocity'].median():.3f}",
             "median t_coll [s]": f"{hit['collision_time'].median():.1f}",
             "mean speed [m/s]": f"{d['mean_speed'].mean():.3f}",
@@ -106,7 +105,7 @@ def aim(df: pd.DataFrame, learned: str, p_adjusted: float | None = None) -> list
         (f"an equal or higher mean speed, both walking and progress (the stricter reading): walking {speed_rl:.3f} vs "
          f"{speed_ttd:.3f} m/s, progress {prog_rl:.3f} vs {prog_ttd:.3f} m/s", speed_rl >= speed_ttd and prog_rl >= prog_ttd),
         (f"outside the baselines' speed-matched front: {verdict}", verdict == "outside the front"),
-        (f"no more fast collisions (>= {FAST:g} m/s) than MPC_TTD: {f_rl} vs {f_ttd}", f_rl <= f_ttd),
+        (f"no more fast collisions (>= {FAST_COLLISION_SPEED:g} m/s) than MPC_TTD: {f_rl} vs {f_ttd}", f_rl <= f_ttd),
     ]
     lines = [f"* [{'x' if ok else ' '}] {text}" for text, ok in checks]
     met = all(ok for _, ok in checks)

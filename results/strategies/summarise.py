@@ -40,7 +40,6 @@ from evaluation.severity import CHEST, impact_energy, permissible_speed
 HERE = Path(__file__).resolve().parent
 STRATEGIES = ("mpc_ps", "mpc_ttd", "mpc_pfs", "mpc_ttd_curb", "mpc_ttd_gentle")
 CURBED = ("mpc_ttd_curb", "mpc_ttd_gentle")  # the strategies with the fast-collision target
-FAST = FAST_COLLISION_SPEED  # [m/s] relative velocity of a "fast" collision (the paper's Fig. 5 threshold)
 
 
 def _table(frame: pd.DataFrame) -> str:
@@ -60,7 +59,7 @@ def strategy_table(df: pd.DataFrame) -> pd.DataFrame:
         records.append({
             "strategy": policy, "crowds": n, "collisions": c,
             "rate [%] (95 % CI)": f"{100 * c / n:.1f} ({100 * low:.1f}-{100 * high:.1f})",
-            f"fast (v_rel >= {FAST:g} m/s)": fast_collisions(d),
+            f"fast (v_rel >= {FAST_COLLISION_SPEED:g} m/s)": fast_collisions(d),
             "median v_rel [m/s]": f"{hit['relative_velocity'].median():.2f}",
             "mean energy [J]": f"{np.nanmean(energy):.2f}",
             f"closing > {limit:.2f} m/s [% of coll.]": f"{100 * above / max(c, 1):.1f}",
@@ -112,7 +111,7 @@ def verdicts(df: pd.DataFrame) -> list[str]:
         hit = d[d["collided"]]
         per[p] = {
             "fewest collisions": int(d["collided"].sum()),
-            f"fewest fast collisions (v_rel >= {FAST:g} m/s)": fast_collisions(d),
+            f"fewest fast collisions (v_rel >= {FAST_COLLISION_SPEED:g} m/s)": fast_collisions(d),
             "lowest mean impact energy": float(np.nanmean(impact_energy(hit["normal_speed"].to_numpy()))),
             f"fewest collisions closing above {limit:.2f} m/s": int((hit["normal_speed"] > limit).sum()),
             "latest median collision time": -float(hit["collision_time"].median()),
