@@ -11,7 +11,7 @@ from baselines.lexls.check import level_optimum
 from baselines.lexls.generate import mpc_like
 from ttd_gym.errors import TTDGymError
 
-BACKENDS = ["sequential", "daqp", "cascade", "cascade-retry"]  # the last: the MPC's retry settings
+BACKENDS = ["activeset", "sequential", "daqp", "cascade", "cascade-retry"]  # the last: the MPC's retry settings
 
 
 def _solve(p: LexProblem, backend: str):

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import cascade_, daqp_, sequential_
+from . import activeset_, cascade_, daqp_, sequential_
 from .errors import BackendNotFound, LexError, ProblemError, SolverError
 from .problem import Level, LexProblem
 from .solution import LexSolution
@@ -48,6 +48,7 @@ _BACKENDS: dict[str, tuple[Callable[..., LexSolution], dict[str, Any]]] = {
     "sequential": (sequential_.solve_sequential, sequential_.OPTIONS),
     "daqp": (daqp_.solve_daqp, daqp_.OPTIONS),
     "cascade": (cascade_.solve_cascade, cascade_.OPTIONS),
+    "activeset": (activeset_.solve_activeset, activeset_.OPTIONS),
 }
 
 

@@ -1,0 +1,123 @@
+"""Backend ``"activeset"``: one primal active-set method for the whole hierarchy, compiled by numba.
+
+Levels are solved in priority order from one point ``x`` that is carried from level to level, so
+each level starts where the previous one ended and only the rows whose status changes cost work
+(the idea of LexLS, Dimitrov et al.). For level ``k`` the method minimises
+
+    f_k(x) = sum_i (w_i v_i)^2,   v_i = a_i x - clip(a_i x, l_i, u_i),
+
+over the *kept set* of the levels above (Kanoun's rule: every row of an upper level stays in the
+band ``[min(l, a x*), max(u, a x*)]`` it had at that level's optimum ``x*``; an upper equality row
+stays at its value). Exact, because a least-squares level's optimal violation vector is unique.
+
+One level, from a feasible ``x`` and a working set ``W`` of kept rows held at a band edge:
+
+1. Rows of level ``k`` are *violated* (below ``l`` or above ``u``: a quadratic term towards that
+   bound) or *satisfied* (no term). The model ``m(x)`` of these terms majorises ``f_k`` on the
+   violated side and equals it, with its gradient, at ``x``.
+2. The step ``p`` minimises the model over ``C_W p = 0`` (the minimum-norm least-squares solution
+   with the working rows projected out: ``p = lstsq(M P, -r)``, ``P`` the projector onto the null
+   space of ``W``'s rows, kept orthonormal by Gram-Schmidt).
+3. Ratio test: the step stops at the first kept row it would push out of its band (the row joins
+   ``W``) or at the first satisfied row of level ``k`` it would make violated (the row becomes a
+   term). Violated rows that the step satisfies do *not* stop it: the model only over-estimates
+   them, so ``f_k`` decreases at least as much as the model (majorisation); they are re-classified
+   after the step.
+4. When the step's predicted decrease vanishes, ``x`` is stationary on ``W``; the multipliers
+   ``C_W^T nu = grad f_k`` decide: a kept inequality row whose multiplier has the wrong sign leaves
+   ``W``; if none, the level is at its optimum (KKT of the convex level).
+
+The last level adds ``reg N^2 ||x||^2`` (``N`` its largest weighted row norm): among optima the
+minimum-norm ``x``, as the sequential backend does. A level's equality rows are held at their
+value from then on (permanently in ``W`` when independent of it), and its violated rows join ``W``
+at their band edge (a warm start for the next level; the multiplier test may drop them again).
+
+Linear algebra is dense and small (the MPC has 36 or 64 variables): the orthonormal basis of the
+working rows is updated by one Gram-Schmidt step per added row (re-orthogonalised) and rebuilt
+when a row leaves; the step is one SVD of the projected model (singular values below ``rcond`` times the model's norm cut).
+
+Compiled on first use (``cache=True``: the compiled code is kept on disk, so later processes only
+load it); :func:`warm_up` compiles it explicitly.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ProblemError, SolverError
+from .problem import LexProblem
+from .solution import LexSolution, make_solution
+
+__all__ = ["solve_activeset", "OPTIONS", "warm_up"]
+
+Array = NDArray[np.float64]
+
+#: Options accepted by :func:`solve_activeset` and their defaults.
+OPTIONS: dict[str, Any] = {"reg": 1e-10, "rank_tol": 1e-10, "rcond": 1e-12, "dual_tol": 1e-9,
+                           "decrease_tol": 1e-14, "max_iter": 20}
+
+
+def _compiled() -> Any:
+    """The compiled kernel module (imported on first use: importing numba takes ~0.3 s)."""
+    try:
+        from . import _activeset_kernel
+    except ImportError as exc:  # numba is a declared dependency; say so if it is missing
+        raise SolverError(f"the 'activeset' backend needs numba: {exc}") from exc
+    return _activeset_kernel
+
+
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the solver; returns the seconds it took."""
+    t = time.perf_counter()
+    kern = _compiled()
+    A = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    kern.solve(A, np.array([-np.inf, 0.0, 1.0]), np.array([1.0, 0.0, 1.0]), np.ones(3),
+       np.array([0, 2, 3], np.int64), np.zeros(2), 1e-10, 1e-10, 1e-12, 1e-9, 1e-14, 20)
+    return time.perf_counter() - t
+
+
+def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any) -> LexSolution:
+    """Solve ``problem`` with the compiled active-set method (see the module docstring).
+
+    Options (``OPTIONS``): ``reg`` the last level's minimum-norm weight (relative to its largest
+    squared weighted row norm), ``rank_tol`` the relative size below which a row counts as
+    dependent on the working rows, ``rcond`` the least-squares solve's relative singular-value
+    cut, ``dual_tol`` the relative multiplier size that makes a working row leave, ``decrease_tol``
+    the relative predicted decrease below which a point is stationary, ``max_iter`` the iteration
+    cap per level, times (rows + variables). ``x0`` is the starting point (default 0).
+
+    Raises
+    ------
+    SolverError
+        The iteration cap was reached or the point became non-finite (names the level).
+    """
+    t0 = time.perf_counter()
+    for key in ("reg", "rank_tol", "rcond", "dual_tol", "decrease_tol"):
+        v = options[key]
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            raise ProblemError(f"option {key}={v!r} must be a finite number >= 0")
+    if not (isinstance(options["max_iter"], int) and options["max_iter"] >= 1):
+        raise ProblemError(f"option max_iter={options['max_iter']!r} must be an int >= 1")
+    kern = _compiled()
+    A, lo, up, w, bp = problem.stacked()
+    starts = np.concatenate([[0], bp]).astype(np.int64)
+    x_start = np.zeros(problem.n) if x0 is None else np.asarray(x0, dtype=np.float64)
+    x, code, at, iters, k = kern.solve(np.ascontiguousarray(A, dtype=np.float64), lo, up, w, starts,
+                               x_start, float(options["reg"]), float(options["rank_tol"]),
+                               float(options["rcond"]), float(options["dual_tol"]),
+                               float(options["decrease_tol"]), int(options["max_iter"]))
+    if code != kern.OK:
+        lev = problem.levels[at]
+        why = "reached its iteration cap" if code == kern.MAX_ITER else "produced a non-finite point"
+        raise SolverError(f"the activeset backend {why} at level {at} ({lev.name!r}) after "
+                          f"{int(iters[at])} iterations")
+    return make_solution(problem, x, status="optimal", iterations=int(iters.sum()),
+                         solve_time=time.perf_counter() - t0, backend="activeset",
+                         extras={"level_iterations": tuple(int(i) for i in iters),
+                                 "working_rows": int(k)})
