@@ -15,6 +15,7 @@ Array = NDArray[np.float64]
 # exit codes of :func:`solve`
 OK, MAX_ITER, NONFINITE = 0, 1, 2
 
+
 @njit(cache=True)
 def _orth_add(Qr: Array, Rr: Array, k: int, c: Array, rank_tol: float) -> bool:
     """Gram-Schmidt step (twice): add row ``c`` to the orthonormal basis ``Qr[:, :k]``."""
@@ -42,6 +43,7 @@ def _orth_add(Qr: Array, Rr: Array, k: int, c: Array, rank_tol: float) -> bool:
         Rr[j, k] = 0.0
     return True
 
+
 @njit(cache=True)
 def _rebuild(A: Array, W: NDArray[np.int64], k: int, Qr: Array, Rr: Array,
              rank_tol: float) -> int:
@@ -54,10 +56,96 @@ def _rebuild(A: Array, W: NDArray[np.int64], k: int, Qr: Array, Rr: Array,
             kk += 1
     return kk
 
+
+@njit(cache=True)
+def _complement(Qr: Array, k: int, n: int) -> Array:
+    """An orthonormal basis of the orthogonal complement of ``Qr[:, :k]`` (the working rows'
+    null space), by a Householder QR of ``[Qr[:, :k], I]``."""
+    if k == 0:
+        return np.eye(n)
+    B = np.empty((n, k + n))
+    B[:, :k] = Qr[:, :k]
+    B[:, k:] = np.eye(n)
+    Q, _R = np.linalg.qr(B)
+    return np.ascontiguousarray(Q[:, k:n])
+
+
+@njit(cache=True)
+def _dphi(alpha: float, axl: Array, sl: Array, lo: Array, up: Array, w2: Array, c0: float,
+          c1: float) -> float:
+    """Half the derivative along the step of the level's cost at ``x + alpha p``: rows of values
+    ``axl + alpha sl``, plus the minimum-norm term's ``c0 + alpha c1``."""
+    d = c0 + alpha * c1
+    for i in range(axl.size):
+        y = axl[i] + alpha * sl[i]
+        if y < lo[i]:
+            d += w2[i] * sl[i] * (y - lo[i])
+        elif y > up[i]:
+            d += w2[i] * sl[i] * (y - up[i])
+    return d
+
+
+@njit(cache=True)
+def _line_min(axl: Array, sl: Array, lo: Array, up: Array, w2: Array, c0: float, c1: float,
+              a_hi: float) -> float:
+    """The minimiser over ``[0, a_hi]`` of the level's convex piecewise-quadratic cost along the
+    step (its derivative is piecewise linear and non-decreasing: a binary search over the
+    breakpoints, then the zero of the linear piece)."""
+    mk = axl.size
+    bps = np.empty(2 * mk + 1)
+    nb = 0
+    for i in range(mk):
+        if sl[i] != 0.0:
+            for bound in (lo[i], up[i]):
+                if np.isfinite(bound):
+                    t_b = (bound - axl[i]) / sl[i]
+                    if t_b > 0.0 and t_b < a_hi:
+                        bps[nb] = t_b
+                        nb += 1
+    if np.isfinite(a_hi):
+        bps[nb] = a_hi
+        nb += 1
+    bps = np.sort(bps[:nb])
+    j0 = 0
+    j1 = nb
+    while j0 < j1:
+        mid = (j0 + j1) // 2
+        if _dphi(bps[mid], axl, sl, lo, up, w2, c0, c1) >= 0.0:
+            j1 = mid
+        else:
+            j0 = mid + 1
+    left = bps[j0 - 1] if j0 > 0 else 0.0
+    d_left = _dphi(left, axl, sl, lo, up, w2, c0, c1)
+    if j0 < nb:  # the zero lies in [left, bps[j0]], where the derivative is linear
+        right = bps[j0]
+        d_right = _dphi(right, axl, sl, lo, up, w2, c0, c1)
+        if d_right <= d_left:
+            return right
+        return min(max(left - d_left * (right - left) / (d_right - d_left), left), right)
+    if np.isfinite(a_hi):  # still descending at the cap
+        return a_hi
+    slope = _dphi(left + 1.0, axl, sl, lo, up, w2, c0, c1) - d_left  # linear past the last one
+    return left - d_left / slope if slope > 0.0 else left
+
+
+@njit(cache=True)
+def _add(Qr: Array, Rr: Array, W: NDArray[np.int64], k: int, inW: NDArray[np.bool_],
+         side: NDArray[np.int64], A: Array, i: int, s: int, rank_tol: float) -> int:
+    """Row ``i`` joins the working rows at side ``s`` if independent of them; the new count."""
+    if k < A.shape[1] and _orth_add(Qr, Rr, k, A[i].copy(), rank_tol):
+        W[k] = i
+        inW[i] = True
+        side[i] = s
+        return k + 1
+    return k
+
+
 @njit(cache=True)
 def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x0: Array,
-           reg: float, rank_tol: float, rcond: float, dual_tol: float, decrease_tol: float,
-           max_iter: int) -> tuple:
+          reg: float, rank_tol: float, rcond: float, dual_tol: float, decrease_tol: float,
+          max_iter: int) -> tuple:
+    """The lexicographic optimum (see :mod:`baselines.lexls.activeset_`): ``(x, exit code,
+    level reached, iterations per level, working rows at the end)``."""
     m, n = A.shape
     L = starts.size - 1
     x = x0.copy()
@@ -74,30 +162,33 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
     Qr = np.zeros((n, n + 1))
     Rr = np.zeros((n + 1, n + 1))
     iters = np.zeros(L, np.int64)
+    Z = np.eye(n)
+    zk = 0  # Z is the null space of the first zk working rows
     for lev in range(L):
         s0 = starts[lev]
         s1 = starts[lev + 1]
         mk = s1 - s0
         if mk == 0:
             continue
-        last = lev == L - 1
         nreg = 0
         sreg = 0.0
-        if last and reg > 0.0:
+        if lev == L - 1 and reg > 0.0:  # the last level: the minimum-norm term
             N2 = 0.0
             for i in range(s0, s1):
                 N2 = max(N2, w[i] * w[i] * rnorm[i] * rnorm[i])
-            if N2 == 0.0:
-                N2 = 1.0
-            sreg = np.sqrt(reg * N2)
+            sreg = np.sqrt(reg * (N2 if N2 > 0.0 else 1.0))
             nreg = n
+        Al = np.ascontiguousarray(A[s0:s1])
+        lol = lo[s0:s1]
+        upl = up[s0:s1]
+        w2 = w[s0:s1] ** 2
         vst = np.zeros(mk, np.int64)  # -1 below lower, +1 above upper, 0 satisfied
-        for i in range(s0, s1):
-            ax = np.dot(A[i], x)
-            if ax < lo[i]:
-                vst[i - s0] = -1
-            elif ax > up[i]:
-                vst[i - s0] = 1
+        axl = Al @ x
+        for i in range(mk):
+            if axl[i] < lol[i]:
+                vst[i] = -1
+            elif axl[i] > upl[i]:
+                vst[i] = 1
         cap = max_iter * (mk + n) + 50
         it = 0
         while True:
@@ -110,24 +201,22 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 if vst[i] != 0:
                     nv += 1
             rows = nv + nreg
-            g = np.zeros(n)
             p = np.zeros(n)
+            g = np.zeros(n)
             pred = 0.0
             rr = 0.0
-            floor = 0.0
+            floor = 0.0  # the residuals' rounding level: no decrease below it is real
             if rows > 0:
                 M = np.empty((rows, n))
                 r = np.empty(rows)
                 t = 0
-                floor = 0.0  # the residuals' rounding level: below it, nothing is left to gain
-                xn0 = np.sqrt(np.dot(x, x))
-                for i in range(s0, s1):
-                    s = vst[i - s0]
-                    if s != 0:
-                        tgt = lo[i] if s < 0 else up[i]
-                        M[t] = w[i] * A[i]
-                        r[t] = w[i] * (np.dot(A[i], x) - tgt)
-                        floor += (1e-15 * w[i] * (rnorm[i] * xn0 + abs(tgt) + 1.0)) ** 2
+                xn = np.sqrt(np.dot(x, x))
+                for i in range(mk):
+                    if vst[i] != 0:
+                        tgt = lol[i] if vst[i] < 0 else upl[i]
+                        M[t] = w[s0 + i] * Al[i]
+                        r[t] = w[s0 + i] * (axl[i] - tgt)
+                        floor += (1e-15 * w[s0 + i] * (rnorm[s0 + i] * xn + abs(tgt) + 1.0)) ** 2
                         t += 1
                 for q in range(nreg):
                     M[t] = 0.0
@@ -136,127 +225,110 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     t += 1
                 g = M.T @ r
                 rr = np.dot(r, r)
-                # project the working rows out: M P, P = I - Qr Qr^T
-                if k > 0:
-                    Qk = np.ascontiguousarray(Qr[:, :k])
-                    MP = M - (M @ Qk) @ Qk.T
-                else:
-                    MP = M
-                # minimum-norm least squares by SVD, singular values below rcond ||M||_F cut
-                # (relative to M, not to M P: with the working rows projected out, M P may be
-                # rounding noise only, and a relative cut would invert that noise)
-                U, S, Vt = np.linalg.svd(MP, full_matrices=False)
-                cut = rcond * np.sqrt(np.sum(M * M))
-                c = U.T @ r
-                for q in range(S.size):
-                    c[q] = -c[q] / S[q] if S[q] > cut else 0.0
-                u = Vt.T @ c
-                if k > 0:
-                    p = u - Qk @ (Qk.T @ u)
-                else:
-                    p = u
-                res = r + M @ p
-                pred = rr - np.dot(res, res)
-            if not (pred > decrease_tol * rr and pred > floor) or rows == 0:
-                # stationary on W: the multipliers of W's inequality rows decide
-                if k == 0:
-                    break
-                Qk = np.ascontiguousarray(Qr[:, :k])
-                b = Qk.T @ g
-                nu = np.zeros(k)
-                for j in range(k - 1, -1, -1):  # Rr nu = Qr^T g (C_W^T = Qr Rr)
-                    acc = b[j]
-                    for q in range(j + 1, k):
-                        acc -= Rr[j, q] * nu[q]
-                    nu[j] = acc / Rr[j, j]
-                gn = np.sqrt(np.dot(g, g))
-                worst = -1
-                worst_v = dual_tol * gn
-                for j in range(k):
-                    i = W[j]
-                    if side[i] != 0:
-                        v = nu[j] * side[i] * rnorm[i]
-                        if v > worst_v:
-                            worst_v = v
-                            worst = j
-                if worst < 0:
-                    break
-                inW[W[worst]] = False
-                for j in range(worst, k - 1):
-                    W[j] = W[j + 1]
-                k = _rebuild(A, W, k - 1, Qr, Rr, rank_tol)
-                continue
-            # ratio test
-            pn = np.sqrt(np.dot(p, p))
-            alpha = 1.0
-            block = -1
-            bside = 0
-            for i in range(m):
-                kept_row = kept[i] and not inW[i]
-                own = i >= s0 and i < s1 and vst[i - s0] == 0
-                if not (kept_row or own):
+                # the model's minimiser in the working rows' null space (p = Z u): minimum-norm
+                # least squares by SVD, singular values below rcond ||M||_F cut (relative to M,
+                # not to M Z: where M's rows lie in the working rows' span, M Z is rounding
+                # noise, and a cut relative to it would invert that noise)
+                if zk != k:
+                    Z = _complement(Qr, k, n)
+                    zk = k
+                if Z.shape[1] > 0:
+                    U, S, Vt = np.linalg.svd(M @ Z, full_matrices=False)
+                    cut = rcond * np.sqrt(np.sum(M * M))
+                    c = U.T @ r
+                    for q in range(S.size):
+                        c[q] = -c[q] / S[q] if S[q] > cut else 0.0
+                    p = Z @ (Vt.T @ c)
+                    res = r + M @ p
+                    pred = rr - np.dot(res, res)
+            stalled = False
+            if pred > decrease_tol * rr and pred > floor:
+                # the step: capped by the kept rows' ratio test; within the cap, the exact
+                # minimiser of the level's cost along p
+                pn = np.sqrt(np.dot(p, p))
+                a_hi = np.inf
+                block = -1
+                bside = 0
+                for i in range(m):
+                    if not kept[i] or inW[i]:
+                        continue
+                    sp = np.dot(A[i], p)
+                    thr = 10.0 * rank_tol * rnorm[i] * pn
+                    if sp < -thr and klo[i] > -np.inf:
+                        a = max((klo[i] - np.dot(A[i], x)) / sp, 0.0)
+                        if a < a_hi:
+                            a_hi, block, bside = a, i, -1
+                    elif sp > thr and khi[i] < np.inf:
+                        a = max((khi[i] - np.dot(A[i], x)) / sp, 0.0)
+                        if a < a_hi:
+                            a_hi, block, bside = a, i, 1
+                sl = Al @ p
+                alpha = _line_min(axl, sl, lol, upl, w2, sreg * sreg * np.dot(x, p),
+                                  sreg * sreg * np.dot(p, p), a_hi)
+                k_before = k
+                if block >= 0 and alpha >= a_hi:
+                    k = _add(Qr, Rr, W, k, inW, side, A, block, bside, rank_tol)
+                if alpha > 0.0:
+                    x = x + alpha * p
+                elif k == k_before:  # the model promises a decrease the cost does not have
+                    stalled = True  # (rounding): x is stationary to rounding
+                if not stalled:
+                    # re-classify the level's rows at the new point
+                    axl = Al @ x
+                    xn = np.sqrt(np.dot(x, x))
+                    for i in range(mk):
+                        if axl[i] > upl[i]:
+                            vst[i] = 1
+                        elif axl[i] < lol[i]:
+                            vst[i] = -1
+                        elif vst[i] != 0:  # a term leaves the model only when clearly satisfied
+                            # (the model is exact at the bound, an over-estimate past it)
+                            eps = 1e-12 * (rnorm[s0 + i] * xn + 1.0)
+                            if (vst[i] < 0 and axl[i] > lol[i] + eps) or (vst[i] > 0 and axl[i] < upl[i] - eps):
+                                vst[i] = 0
                     continue
-                lo_i = klo[i] if kept_row else lo[i]
-                hi_i = khi[i] if kept_row else up[i]
-                s = np.dot(A[i], p)
-                thr = 10.0 * rank_tol * rnorm[i] * pn
-                if s < -thr and lo_i > -np.inf:
-                    a = (lo_i - np.dot(A[i], x)) / s
-                    a = max(a, 0.0)
-                    if a < alpha:
-                        alpha, block, bside = a, i, -1
-                elif s > thr and hi_i < np.inf:
-                    a = (hi_i - np.dot(A[i], x)) / s
-                    a = max(a, 0.0)
-                    if a < alpha:
-                        alpha, block, bside = a, i, 1
-            x = x + alpha * p
-            if block >= 0:
-                if block >= s0 and block < s1 and not kept[block]:
-                    vst[block - s0] = bside
-                elif k < n and _orth_add(Qr, Rr, k, A[block].copy(), rank_tol):
-                    W[k] = block
-                    k += 1
-                    inW[block] = True
-                    side[block] = bside
-            # re-classify this level's violated rows at the new point
-            xn = np.sqrt(np.dot(x, x))
-            for i in range(s0, s1):
-                s = vst[i - s0]
-                # (a row exactly at its bound stays a term: the model is exact there)
-                if s != 0:
-                    ax = np.dot(A[i], x)
-                    if ax > up[i]:
-                        vst[i - s0] = 1
-                    elif ax < lo[i]:
-                        vst[i - s0] = -1
-                    elif i != block:  # leaves the model only when clearly satisfied
-                        eps = 1e-12 * (rnorm[i] * xn + 1.0)
-                        if (s < 0 and ax > lo[i] + eps) or (s > 0 and ax < up[i] - eps):
-                            vst[i - s0] = 0
+            # stationary on W (or stalled by rounding): the multipliers of W's inequality rows decide
+            if k == 0:
+                break
+            b = Qr[:, :k].T @ g
+            nu = np.zeros(k)
+            for j in range(k - 1, -1, -1):  # Rr nu = Qr^T g  (C_W^T = Qr Rr)
+                acc = b[j]
+                for q in range(j + 1, k):
+                    acc -= Rr[j, q] * nu[q]
+                nu[j] = acc / Rr[j, j]
+            worst = -1
+            worst_v = dual_tol * np.sqrt(np.dot(g, g))
+            for j in range(k):
+                i = W[j]
+                if side[i] != 0:
+                    v = nu[j] * side[i] * rnorm[i]
+                    if v > worst_v:
+                        worst_v = v
+                        worst = j
+            if worst < 0:
+                break
+            inW[W[worst]] = False
+            for j in range(worst, k - 1):
+                W[j] = W[j + 1]
+            k = _rebuild(A, W, k - 1, Qr, Rr, rank_tol)
+            zk = -1
+            continue
         iters[lev] = it
         for q in range(n):
             if not np.isfinite(x[q]):
                 return x, NONFINITE, lev, iters, k
         # keep the level: bands at its optimum, equalities fixed, violated rows into W
         for i in range(s0, s1):
-            ax = np.dot(A[i], x)
+            ax = axl[i - s0]
             kept[i] = True
             if lo[i] == up[i]:
                 klo[i] = ax
                 khi[i] = ax
-                if k < n and _orth_add(Qr, Rr, k, A[i].copy(), rank_tol):
-                    W[k] = i
-                    k += 1
-                    inW[i] = True
-                    side[i] = 0
+                k = _add(Qr, Rr, W, k, inW, side, A, i, 0, rank_tol)
                 continue
             klo[i] = min(lo[i], ax)
             khi[i] = max(up[i], ax)
             if ax < lo[i] or ax > up[i]:
-                if k < n and _orth_add(Qr, Rr, k, A[i].copy(), rank_tol):
-                    W[k] = i
-                    k += 1
-                    inW[i] = True
-                    side[i] = -1 if ax < lo[i] else 1
+                k = _add(Qr, Rr, W, k, inW, side, A, i, -1 if ax < lo[i] else 1, rank_tol)
     return x, OK, L, iters, k
