@@ -141,9 +141,108 @@ def _add(Qr: Array, Rr: Array, W: NDArray[np.int64], k: int, inW: NDArray[np.boo
 
 
 @njit(cache=True)
+def _chol(G: Array, tol: float) -> bool:
+    """In-place Cholesky factor (lower) of the symmetric ``G``; False if a pivot falls below
+    ``tol`` times the largest diagonal entry (then the caller solves by SVD instead)."""
+    q = G.shape[0]
+    dmax = 0.0
+    for i in range(q):
+        dmax = max(dmax, G[i, i])
+    if not dmax > 0.0:
+        return False
+    for j in range(q):
+        d = G[j, j]
+        for t in range(j):
+            d -= G[j, t] * G[j, t]
+        if not d > tol * dmax:
+            return False
+        d = np.sqrt(d)
+        G[j, j] = d
+        for i in range(j + 1, q):
+            v = G[i, j]
+            for t in range(j):
+                v -= G[i, t] * G[j, t]
+            G[i, j] = v / d
+    return True
+
+
+@njit(cache=True)
+def _chol_solve(Lf: Array, b: Array) -> Array:
+    """``(L L^T)^{-1} b`` for the lower factor ``L`` of :func:`_chol`."""
+    q = b.size
+    y = b.copy()
+    for i in range(q):
+        for t in range(i):
+            y[i] -= Lf[i, t] * y[t]
+        y[i] /= Lf[i, i]
+    for i in range(q - 1, -1, -1):
+        for t in range(i + 1, q):
+            y[i] -= Lf[t, i] * y[t]
+        y[i] /= Lf[i, i]
+    return y
+
+
+@njit(cache=True)
+def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm: float,
+                gram_tol: float) -> Array:
+    """The minimum-norm ``u`` minimising ``||B u + r||^2 + sreg2 ||u + zx||^2``.
+
+    By Cholesky of the smaller Gram matrix when it is well conditioned (every pivot above
+    ``gram_tol`` of the largest: the squared conditioning then costs at most ~1e-8 of ``u``, and
+    the next iteration corrects that), else by SVD with singular values below ``rcond * mnorm``
+    cut (relative to the model's norm, not to ``B``'s: where the model's rows lie in the
+    working rows' span, ``B`` is rounding noise, and a cut relative to it would invert that
+    noise)."""
+    rows, q = B.shape
+    if rows >= q or sreg2 > 0.0:  # normal equations in u
+        G = B.T @ B
+        for i in range(q):
+            G[i, i] += sreg2
+        if _chol(G, gram_tol):
+            return _chol_solve(G, -(B.T @ r) - sreg2 * zx)
+    else:  # fewer rows than unknowns: u = B^T y, (B B^T) y = -r (the minimum-norm solution)
+        G = B @ B.T
+        if _chol(G, gram_tol):
+            return B.T @ _chol_solve(G, -r)
+    if sreg2 > 0.0:  # the minimum-norm term as rows
+        Bs = np.zeros((rows + q, q))
+        Bs[:rows] = B
+        rs = np.zeros(rows + q)
+        rs[:rows] = r
+        sr = np.sqrt(sreg2)
+        for i in range(q):
+            Bs[rows + i, i] = sr
+            rs[rows + i] = sr * zx[i]
+        B = Bs
+        r = rs
+    U, S, Vt = np.linalg.svd(B, full_matrices=False)
+    cut = rcond * mnorm
+    c = U.T @ r
+    for i in range(S.size):
+        c[i] = -c[i] / S[i] if S[i] > cut else 0.0
+    return Vt.T @ c
+
+
+@njit(cache=True)
+def _shrink(Z: Array, c: Array) -> Array:
+    """The null space ``Z`` (orthonormal columns) less the direction of ``c``'s projection onto
+    it: one Householder reflection in ``Z``'s coordinates, its first column dropped."""
+    z = Z.T @ c
+    nz = np.sqrt(np.dot(z, z))
+    v = z.copy()
+    v[0] += nz if z[0] >= 0.0 else -nz
+    vv = np.dot(v, v)
+    if vv == 0.0:
+        return np.ascontiguousarray(Z[:, 1:])
+    Zv = Z @ v
+    Zh = Z - np.outer(Zv, v) * (2.0 / vv)
+    return np.ascontiguousarray(Zh[:, 1:])
+
+
+@njit(cache=True)
 def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x0: Array,
           reg: float, rank_tol: float, rcond: float, dual_tol: float, decrease_tol: float,
-          max_iter: int) -> tuple:
+          max_iter: int, gram_tol: float) -> tuple:
     """The lexicographic optimum (see :mod:`baselines.lexls.activeset_`): ``(x, exit code,
     level reached, iterations per level, working rows at the end)``."""
     m, n = A.shape
@@ -225,20 +324,15 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     t += 1
                 g = M.T @ r
                 rr = np.dot(r, r)
-                # the model's minimiser in the working rows' null space (p = Z u): minimum-norm
-                # least squares by SVD, singular values below rcond ||M||_F cut (relative to M,
-                # not to M Z: where M's rows lie in the working rows' span, M Z is rounding
-                # noise, and a cut relative to it would invert that noise)
+                # the model's minimiser in the working rows' null space, p = Z u (the
+                # minimum-norm term, rows sreg I, is handled inside _model_step: Z is orthonormal)
                 if zk != k:
                     Z = _complement(Qr, k, n)
                     zk = k
                 if Z.shape[1] > 0:
-                    U, S, Vt = np.linalg.svd(M @ Z, full_matrices=False)
-                    cut = rcond * np.sqrt(np.sum(M * M))
-                    c = U.T @ r
-                    for q in range(S.size):
-                        c[q] = -c[q] / S[q] if S[q] > cut else 0.0
-                    p = Z @ (Vt.T @ c)
+                    u = _model_step(np.ascontiguousarray(M[:nv]) @ Z, r[:nv], sreg * sreg,
+                                    Z.T @ x, rcond, np.sqrt(np.sum(M * M)), gram_tol)
+                    p = Z @ u
                     res = r + M @ p
                     pred = rr - np.dot(res, res)
             stalled = False
@@ -267,7 +361,11 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                                   sreg * sreg * np.dot(p, p), a_hi)
                 k_before = k
                 if block >= 0 and alpha >= a_hi:
-                    k = _add(Qr, Rr, W, k, inW, side, A, block, bside, rank_tol)
+                    k_new = _add(Qr, Rr, W, k, inW, side, A, block, bside, rank_tol)
+                    if k_new > k and zk == k:  # update the null space instead of recomputing it
+                        Z = _shrink(Z, A[block])
+                        zk = k_new
+                    k = k_new
                 if alpha > 0.0:
                     x = x + alpha * p
                 elif k == k_before:  # the model promises a decrease the cost does not have
@@ -325,10 +423,18 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             if lo[i] == up[i]:
                 klo[i] = ax
                 khi[i] = ax
-                k = _add(Qr, Rr, W, k, inW, side, A, i, 0, rank_tol)
+                k_new = _add(Qr, Rr, W, k, inW, side, A, i, 0, rank_tol)
+                if k_new > k and zk == k:  # update the null space instead of recomputing it
+                    Z = _shrink(Z, A[i])
+                    zk = k_new
+                k = k_new
                 continue
             klo[i] = min(lo[i], ax)
             khi[i] = max(up[i], ax)
             if ax < lo[i] or ax > up[i]:
-                k = _add(Qr, Rr, W, k, inW, side, A, i, -1 if ax < lo[i] else 1, rank_tol)
+                k_new = _add(Qr, Rr, W, k, inW, side, A, i, -1 if ax < lo[i] else 1, rank_tol)
+                if k_new > k and zk == k:  # update the null space instead of recomputing it
+                    Z = _shrink(Z, A[i])
+                    zk = k_new
+                k = k_new
     return x, OK, L, iters, k

@@ -58,7 +58,7 @@ Array = NDArray[np.float64]
 
 #: Options accepted by :func:`solve_activeset` and their defaults.
 OPTIONS: dict[str, Any] = {"reg": 1e-10, "rank_tol": 1e-10, "rcond": 1e-12, "dual_tol": 1e-9,
-                           "decrease_tol": 1e-14, "max_iter": 20}
+                           "decrease_tol": 1e-14, "max_iter": 20, "gram_tol": 1e-8}
 
 
 def _compiled() -> Any:
@@ -78,7 +78,7 @@ def warm_up() -> float:
     kern = _compiled()
     A = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
     kern.solve(A, np.array([-np.inf, 0.0, 1.0]), np.array([1.0, 0.0, 1.0]), np.ones(3),
-       np.array([0, 2, 3], np.int64), np.zeros(2), 1e-10, 1e-10, 1e-12, 1e-9, 1e-14, 20)
+       np.array([0, 2, 3], np.int64), np.zeros(2), 1e-10, 1e-10, 1e-12, 1e-9, 1e-14, 20, 1e-8)
     return time.perf_counter() - t
 
 
@@ -98,7 +98,7 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
         The iteration cap was reached or the point became non-finite (names the level).
     """
     t0 = time.perf_counter()
-    for key in ("reg", "rank_tol", "rcond", "dual_tol", "decrease_tol"):
+    for key in ("reg", "rank_tol", "rcond", "dual_tol", "decrease_tol", "gram_tol"):
         v = options[key]
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
             raise ProblemError(f"option {key}={v!r} must be a finite number >= 0")
@@ -111,7 +111,8 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     x, code, at, iters, k = kern.solve(np.ascontiguousarray(A, dtype=np.float64), lo, up, w, starts,
                                x_start, float(options["reg"]), float(options["rank_tol"]),
                                float(options["rcond"]), float(options["dual_tol"]),
-                               float(options["decrease_tol"]), int(options["max_iter"]))
+                               float(options["decrease_tol"]), int(options["max_iter"]),
+                               float(options["gram_tol"]))
     if code != kern.OK:
         lev = problem.levels[at]
         why = "reached its iteration cap" if code == kern.MAX_ITER else "produced a non-finite point"
