@@ -47,6 +47,11 @@ def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bo
         ctrl = policy(solver_options=solver_options, **({"solver": solver} if solver else {}))
     else:
         ctrl = controller
+    if solver == "activeset":  # numba: compile or load the cached kernel outside the timing
+        from baselines.lexls.activeset_ import warm_up
+
+        print(f"activeset kernel ready in {warm_up():.2f} s (compile on the first run, then a cache "
+              f"load; not in the step times)", file=sys.stderr)
     env = gym.make("ttd_gym/CrowdWalk-v0", controller=ctrl, preset=preset, crowd_size=crowd_size, **kwargs)
     action = np.zeros(2, np.float32)
     env.reset(seed=seed)

@@ -290,6 +290,8 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 vst[i] = 1
         cap = max_iter * (mk + n) + 50
         it = 0
+        zero_steps = 0
+        bland = False
         while True:
             it += 1
             if it > cap:
@@ -366,6 +368,9 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                         Z = _shrink(Z, A[block])
                         zk = k_new
                     k = k_new
+                zero_steps = zero_steps + 1 if alpha == 0.0 else 0
+                if zero_steps >= 3:
+                    bland = True
                 if alpha > 0.0:
                     x = x + alpha * p
                 elif k == k_before:  # the model promises a decrease the cost does not have
@@ -395,13 +400,21 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 for q in range(j + 1, k):
                     acc -= Rr[j, q] * nu[q]
                 nu[j] = acc / Rr[j, j]
+            # the row leaving: the most wrong multiplier; after repeated zero steps (a
+            # degenerate vertex: more rows at a bound than variables) Bland's rule instead, the
+            # wrong-signed row of smallest index (the ratio test already takes the smallest
+            # index among ties), which cannot cycle
             worst = -1
-            worst_v = dual_tol * np.sqrt(np.dot(g, g))
+            tol_v = dual_tol * np.sqrt(np.dot(g, g))
+            worst_v = tol_v
             for j in range(k):
                 i = W[j]
                 if side[i] != 0:
                     v = nu[j] * side[i] * rnorm[i]
-                    if v > worst_v:
+                    if bland:
+                        if v > tol_v and (worst < 0 or i < W[worst]):
+                            worst = j
+                    elif v > worst_v:
                         worst_v = v
                         worst = j
             if worst < 0:

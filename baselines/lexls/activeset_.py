@@ -107,8 +107,9 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     kern = _compiled()
     A, lo, up, w, bp = problem.stacked()
     starts = np.concatenate([[0], bp]).astype(np.int64)
-    x_start = np.zeros(problem.n) if x0 is None else np.asarray(x0, dtype=np.float64)
-    x, code, at, iters, k = kern.solve(np.ascontiguousarray(A, dtype=np.float64), lo, up, w, starts,
+    # fresh writable C arrays: numba compiles (and caches) one specialisation per array layout
+    x_start = np.zeros(problem.n) if x0 is None else np.array(x0, dtype=np.float64)
+    x, code, at, iters, k = kern.solve(np.ascontiguousarray(A, dtype=np.float64), np.array(lo), np.array(up), np.array(w), starts,
                                x_start, float(options["reg"]), float(options["rank_tol"]),
                                float(options["rcond"]), float(options["dual_tol"]),
                                float(options["decrease_tol"]), int(options["max_iter"]),

@@ -142,9 +142,10 @@ class MPCController:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the followed plan."""
+        """Forget the followed plan (and the last answer, the activeset backend's warm start)."""
         self._plan = None
         self._age = 0
+        self._x_prev: np.ndarray | None = None
 
     @property
     def model(self) -> MPCModel:
@@ -239,7 +240,11 @@ class MPCController:
         solution = None
         retried = False
         try:
-            solution = solve(problem, backend=self.solver, **self.solver_options)
+            # the activeset backend starts from the previous step's answer (its iterations are
+            # the rows whose status changed); the other backends are called as they always were
+            warm = self._x_prev if (self.solver == "activeset" and self._x_prev is not None
+                                    and self._x_prev.shape == (problem.n,)) else None
+            solution = solve(problem, backend=self.solver, x0=warm, **self.solver_options)
             status = solution.status
         except LexError as error:
             status = f"failed: {error}"
@@ -253,6 +258,7 @@ class MPCController:
             if solution is None:
                 violations[:] = np.nan
         if solution is not None:
+            self._x_prev = solution.x
             violations[index] = solution.violation_norms
             first = solution.violations[0] if index and index[0] == 0 else np.zeros(0)
             worst = float(np.max(np.abs(first))) if first.size else 0.0
