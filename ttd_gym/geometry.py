@@ -93,31 +93,61 @@ def _norm(x: np.ndarray) -> np.ndarray:
 
 
 def _propagate_many(states: np.ndarray, u: np.ndarray, tau: np.ndarray, omega: float) -> np.ndarray:
-    """States (n, 3, 2) after ``tau`` (n,) from ``states`` (n, 3, 2) with CoP velocities ``u`` (n, 2)."""
+    """States (n, 3, 2) after ``tau`` (n,) from ``states`` (n, 3, 2) with CoP velocities ``u`` (n, 2).
+
+    One start state (3, 2) and CoP velocity (2,) for every ``tau`` also work (broadcast: the same
+    arithmetic element by element).
+    """
     t = tau[:, None]
-    ch = np.cosh(omega * t)
-    sh = np.sinh(omega * t)
-    c, v, a = states[:, 0], states[:, 1], states[:, 2]
-    pos = c + v * sh / omega + a * (ch - 1.0) / omega**2 + u * (t - sh / omega)
-    vel = v * ch + a * sh / omega + u * (1.0 - ch)
-    acc = (v - u) * omega * sh + a * ch
-    return np.stack([pos, vel, acc], axis=1)
+    wt = omega * t
+    ch = np.cosh(wt)
+    sh = np.sinh(wt)
+    c, v, a = states[..., 0, :], states[..., 1, :], states[..., 2, :]
+    out = np.empty((tau.shape[0], 3, 2))
+    out[:, 0] = c + v * sh / omega + a * (ch - 1.0) / omega**2 + u * (t - sh / omega)
+    out[:, 1] = v * ch + a * sh / omega + u * (1.0 - ch)
+    out[:, 2] = (v - u) * omega * sh + a * ch
+    return out
 
 
-def _speed_bounds(sa: np.ndarray, sb: np.ndarray, u: np.ndarray, dt: np.ndarray, omega: float) -> np.ndarray:
-    """Upper bounds (n,) on the CoM speed over pieces of length ``dt`` with end states ``sa``, ``sb``.
+def _speed_norms(states: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
+    """``(|c_dot|, |c_dot - p_dot|, |c_ddot|)`` of ``states`` (n, 3, 2) into ``out`` (3, n).
+
+    The ingredients of :func:`_speed_bound`, which depend on the end state only (not on the piece).
+    """
+    v, a = states[:, 1], states[:, 2]
+    np.hypot(v[:, 0], v[:, 1], out=out[0])
+    lag = v - u
+    np.hypot(lag[:, 0], lag[:, 1], out=out[1])
+    np.hypot(a[:, 0], a[:, 1], out=out[2])
+
+
+def _speed_bound(norms_a: np.ndarray, norms_b: np.ndarray, dt: np.ndarray, omega: float) -> np.ndarray:
+    """Upper bounds (n,) on the CoM speed over pieces of length ``dt`` (n,) whose end states have the
+    :func:`_speed_norms` ``norms_a``, ``norms_b`` (3, n).
 
     ``c_dot(a + s) - c_dot(a) = (c_dot(a) - p_dot)(cosh(w s) - 1) + c_ddot(a) sinh(w s) / w``, both
     factors increasing in ``s``; the same holds backwards from ``b``.
     """
-    chm1 = np.cosh(omega * dt) - 1.0
-    shw = np.sinh(omega * dt) / omega
+    wdt = omega * dt
+    chm1 = np.cosh(wdt) - 1.0
+    shw = np.sinh(wdt) / omega
+    return np.minimum(norms_a[0] + norms_a[1] * chm1 + norms_a[2] * shw,
+                      norms_b[0] + norms_b[1] * chm1 + norms_b[2] * shw)
 
-    def one_side(s: np.ndarray) -> np.ndarray:
-        v, a = s[:, 1], s[:, 2]
-        return _norm(v) + _norm(v - u) * chm1 + _norm(a) * shw
 
-    return np.minimum(one_side(sa), one_side(sb))
+_SPLIT_STEPS = np.arange(_SPLIT + 1, dtype=np.float64)
+
+
+def _split_points(a: float, b: float) -> np.ndarray:
+    """``np.linspace(a, b, _SPLIT + 1)``, with its arithmetic (``a + i (b - a) / _SPLIT``, ``b`` last)."""
+    step = (b - a) / _SPLIT
+    if step == 0.0:  # linspace's own handling of a subnormal step
+        return np.linspace(a, b, _SPLIT + 1)
+    points = _SPLIT_STEPS * step
+    points += a
+    points[-1] = b
+    return points
 
 
 class _Balls:
@@ -134,7 +164,6 @@ class _Balls:
         robot_radius: float,
         tol: float,
     ) -> None:
-        self.traj = trajectory
         self.omega = float(trajectory.omega)
         self.states = np.asarray(trajectory.states, dtype=np.float64)
         self.u = np.asarray(trajectory.cop_velocities, dtype=np.float64)
@@ -148,61 +177,75 @@ class _Balls:
         self.tol = tol
         self.rate = _norm(velocities) + growth  # ball part of the Lipschitz constant
 
-    def gaps(self, positions: np.ndarray, t: np.ndarray, people: np.ndarray) -> np.ndarray:
-        """``f_j`` (n, A) at times ``t`` (n,) for the CoM ``positions`` (n, 2) and balls ``people``."""
+    def gaps(self, positions: np.ndarray, t: np.ndarray, people: np.ndarray | None) -> np.ndarray:
+        """``f_j`` (n, A) at times ``t`` (n,) for the CoM ``positions`` (n, 2) and balls ``people``
+        (indices; None: every ball)."""
         dt = (t - self.t_ref)[:, None]
-        centres = self.centres[people][None] + self.velocities[people][None] * dt[..., None]
-        radii = self.radii[people][None] + self.growth[people][None] * dt
+        if people is None:
+            centres, velocities, radii, growth = self.centres, self.velocities, self.radii, self.growth
+        else:
+            centres, velocities = self.centres[people], self.velocities[people]
+            radii, growth = self.radii[people], self.growth[people]
+        centres = centres[None] + velocities[None] * dt[..., None]
+        radii = radii[None] + growth[None] * dt
         return _norm(positions[:, None, :] - centres) - self.robot_radius - radii
 
     def search(self, t_start: float, t_end: float) -> tuple[float, int] | None:
         """First ``(t, j)`` in ``[t_start, t_end]`` with ``f_j(t) < 0``, or None."""
-        people = np.arange(self.centres.shape[0])
-        if people.size == 0:
+        if self.centres.shape[0] == 0:
             return None
         times = self.times
         last = len(self.states) - 1
         k0 = min(max(bisect.bisect_right(times, t_start) - 1, 0), last)
         k1 = min(max(bisect.bisect_left(times, t_end) - 1, k0), last)
         ks = np.arange(k0, k1 + 1)
-        ta = np.maximum(times[ks], t_start)
-        tb = np.minimum(times[ks + 1], t_end)
+        ta = np.maximum(times[k0 : k1 + 1], t_start)
+        tb = np.minimum(times[k0 + 1 : k1 + 2], t_end)
         keep = tb > ta
         if not np.any(keep):  # a zero-length window
             ks, ta, tb = ks[:1], np.array([t_start]), np.array([t_start])
         elif not np.all(keep):
             ks, ta, tb = ks[keep], ta[keep], tb[keep]
         m = ks.size
+        u = self.u[ks]
+        u_both = np.concatenate([u, u])
         both = _propagate_many(
             np.concatenate([self.states[ks], self.states[ks]]),
-            np.concatenate([self.u[ks], self.u[ks]]),
+            u_both,
             np.concatenate([ta - times[ks], tb - times[ks]]),
             self.omega,
         )
-        f = self.gaps(both[:, 0], np.concatenate([ta, tb]), people)
-        fa, fb, sa, sb = f[:m], f[m:], both[:m], both[m:]
+        f = self.gaps(both[:, 0], np.concatenate([ta, tb]), None)
+        fa, fb = f[:m], f[m:]
         if np.any(fa[0] < 0.0):
-            return float(ta[0]), int(people[np.argmin(fa[0])])
-        return self._scan(ta, tb, sa, sb, fa, fb, ks, people)
+            return float(ta[0]), int(np.argmin(fa[0]))
+        norms = np.empty((3, 2 * m))
+        _speed_norms(both, u_both, norms)
+        return self._scan(ta, tb, norms[:, :m], norms[:, m:], fa, fb, ks.tolist(), np.arange(self.centres.shape[0]))
 
     def _scan(
         self,
         ta: np.ndarray,
         tb: np.ndarray,
-        sa: np.ndarray,
-        sb: np.ndarray,
+        norms_a: np.ndarray,
+        norms_b: np.ndarray,
         fa: np.ndarray,
         fb: np.ndarray,
-        ks: np.ndarray,
+        ks: list[int],
         people: np.ndarray,
     ) -> tuple[float, int] | None:
-        """Scan pieces in time order; refine the uncertain ones (see the module docstring)."""
+        """Scan pieces in time order; refine the uncertain ones (see the module docstring).
+
+        Piece ``i`` is ``[ta[i], tb[i]]`` on LIPM interval ``ks[i]``; ``norms_a``/``norms_b`` (3, n)
+        are the :func:`_speed_norms` of its end states, ``fa``/``fb`` (n, A) the gaps of the balls
+        ``people`` (A,) at its ends.
+        """
         dt = tb - ta
-        speed = _speed_bounds(sa, sb, self.u[ks], dt, self.omega)
+        speed = _speed_bound(norms_a, norms_b, dt, self.omega)
         lipschitz = speed[:, None] + self.rate[people][None, :]
         lower = 0.5 * (fa + fb - lipschitz * dt[:, None])
         uncertain = lower < 0.0
-        for i in np.nonzero(np.any(uncertain, axis=1))[0]:
+        for i in np.nonzero(np.any(uncertain, axis=1))[0].tolist():
             mask = uncertain[i]
             sub = people[mask]
             if dt[i] <= self.tol:
@@ -210,27 +253,17 @@ class _Balls:
                 if np.any(inside < 0.0):
                     return float(tb[i]), int(sub[np.argmin(inside)])
                 continue  # an unresolved graze shallower than L tol / 2
-            k = int(ks[i])
-            points = np.linspace(ta[i], tb[i], _SPLIT + 1)
+            k = ks[i]
+            points = _split_points(ta[i], tb[i])
             inner_t = points[1:-1]
-            n = inner_t.size
-            inner = _propagate_many(
-                np.broadcast_to(self.states[k], (n, 3, 2)),
-                np.broadcast_to(self.u[k], (n, 2)),
-                inner_t - self.times[k],
-                self.omega,
-            )
-            f_inner = self.gaps(inner[:, 0], inner_t, sub)
-            hit = self._scan(
-                points[:-1],
-                points[1:],
-                np.concatenate([sa[i][None], inner]),
-                np.concatenate([inner, sb[i][None]]),
-                np.concatenate([fa[i][mask][None], f_inner]),
-                np.concatenate([f_inner, fb[i][mask][None]]),
-                np.full(_SPLIT, k),
-                sub,
-            )
+            inner = _propagate_many(self.states[k], self.u[k], inner_t - self.times[k], self.omega)
+            norms = np.empty((3, _SPLIT + 1))
+            norms[:, 0], norms[:, -1] = norms_a[:, i], norms_b[:, i]
+            _speed_norms(inner, self.u[k], norms[:, 1:-1])
+            f = np.empty((_SPLIT + 1, sub.size))
+            f[0], f[-1] = fa[i][mask], fb[i][mask]
+            f[1:-1] = self.gaps(inner[:, 0], inner_t, sub)
+            hit = self._scan(points[:-1], points[1:], norms[:, :-1], norms[:, 1:], f[:-1], f[1:], [k] * _SPLIT, sub)
             if hit is not None:
                 return hit
         return None
@@ -306,19 +339,15 @@ def first_danger(
             f"time_to_danger: zones.time = {zones.time} must lie inside the trajectory "
             f"[{trajectory.start}, {trajectory.end}]"
         )
+    robot_radius = check_nonnegative("time_to_danger robot_radius", robot_radius)
+    tol = check_positive("time_to_danger tol", tol)
     if len(zones) == 0:
         return math.inf, None
-    hit = first_entry(
-        trajectory,
-        zones.centres,
-        zones.velocities,
-        zones.radii,
-        zones.growth,
-        zones.time,
-        robot_radius,
-        t_start=min(max(zones.time, trajectory.start), trajectory.end),
-        tol=tol,
-    )
+    # the zones' arrays are validated float64 (P, 2), (P,) by DangerZones, the window by the check above
+    start = float(min(max(zones.time, trajectory.start), trajectory.end))
+    balls = _Balls(trajectory, zones.centres, zones.velocities, zones.radii, zones.growth, float(zones.time),
+                   robot_radius, tol)
+    hit = balls.search(start, trajectory.end)
     if hit is None:
         return math.inf, None
     return max(hit[0] - zones.time, 0.0), int(zones.ids[hit[1]])
@@ -350,6 +379,8 @@ def first_contact(
     if not isinstance(crowd, Crowd):
         raise ConfigError(f"first_contact: crowd must be a Crowd, got {type(crowd).__name__}")
     trajectory = _check_trajectory("first_entry", trajectory)
+    robot_radius = check_nonnegative("first_contact robot_radius", robot_radius)
+    tol = check_positive("first_contact tol", tol)
     a, b = _window("first_entry", trajectory, t_start, t_end)
     return _first_contact_pieces(
         trajectory, [(a, b, 0.0, crowd.positions, crowd.velocities)], crowd.radius, robot_radius, tol
@@ -371,6 +402,8 @@ def first_contact_motion(
     if not isinstance(motion, PeopleMotion):
         raise ConfigError(f"first_contact_motion: motion must be a PeopleMotion, got {type(motion).__name__}")
     trajectory = _check_trajectory("first_contact_motion", trajectory)
+    robot_radius = check_nonnegative("first_contact_motion robot_radius", robot_radius)
+    tol = check_positive("first_contact_motion tol", tol)
     _window("first_contact_motion", trajectory, motion.start, motion.end)
     pieces = [
         (float(motion.times[k]), float(motion.times[k + 1]), float(motion.t_ref[k]), motion.origins[k], motion.velocities[k])
@@ -386,13 +419,16 @@ def _first_contact_pieces(
     robot_radius: float,
     tol: float,
 ) -> Contact | None:
-    """First contact over consecutive pieces ``(start, end, t_ref, origins, velocities)``."""
+    """First contact over consecutive pieces ``(start, end, t_ref, origins, velocities)``, each inside
+    the trajectory; ``robot_radius`` and ``tol`` already validated."""
     for start, end, t_ref, origins, velocities in pieces:
         z = origins.shape[0]
-        hit = first_entry(
-            trajectory, origins, velocities, np.full(z, person_radius), np.zeros(z), t_ref, robot_radius,
-            max(start, trajectory.start), min(end, trajectory.end), tol,
+        balls = _Balls(
+            trajectory, np.asarray(origins, dtype=np.float64).reshape(-1, 2),
+            np.asarray(velocities, dtype=np.float64).reshape(-1, 2), np.full(z, person_radius), np.zeros(z),
+            float(t_ref), robot_radius, tol,
         )
+        hit = balls.search(float(max(start, trajectory.start)), float(min(end, trajectory.end)))
         if hit is None:
             continue
         time, person = hit

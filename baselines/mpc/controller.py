@@ -332,10 +332,11 @@ class MPCController:
         k0 = min(self._age, plan.horizon)
         states = [state.com.copy()]
         velocities = []
+        cop_velocities = plan.cop_velocities
         for k in range(k0, plan.horizon):
             if k > k0:
                 states.append(plan.com[k].copy())
-            velocities.append(plan.cop_velocities[k])
+            velocities.append(cop_velocities[k])
         last = plan.com[plan.horizon] if plan.horizon > k0 else state.com
         p = last[0] - last[2] / w**2
         e = last[0] - last[1] / w - p  # eta - p; the capture point is taken on the CoP

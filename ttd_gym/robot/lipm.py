@@ -109,6 +109,9 @@ class LIPMTrajectory:
         t = np.asarray(t, dtype=np.float64)
         k, tau = self._locate(t)
         flat_k, flat_tau = k.reshape(-1), tau.reshape(-1)
+        if len(self.states) == 1:  # one interval (an applied step): no grouping by interval
+            one = propagate(self.states[0], self.cop_velocities[0], flat_tau, self.omega)
+            return np.asarray(one, dtype=np.float64).reshape(t.shape + (3, 2))
         out = np.empty((flat_k.size, 3, 2))
         for kk in np.unique(flat_k):
             sel = flat_k == kk
