@@ -142,3 +142,36 @@ def test_certificate_holds_upper_levels_to_a_few_ulps_not_1e_12(corpus) -> None:
     loose = level_optimum(problem, x, k, band=1e-12, pin_equalities=False)
     assert loose < tight * (1 - 1e-5)
     assert problem.levels[k].cost(x) <= tight * (1 + 1e-6) + 1e-8
+
+
+@pytest.mark.slow
+def test_activeset_solves_every_problem_and_is_certified_on_every_fine_one(corpus) -> None:
+    """The compiled active-set backend raises on none of the 126 problems and is certified on all
+    64 `fine` ones (on `paper`: 20 of 62, measured in docs/solver.md, not pinned here)."""
+    for problem, meta in corpus:
+        sol = solve(problem, backend="activeset")
+        assert sol.backend == "activeset" and np.all(np.isfinite(sol.x))
+        if meta["preset"] == "fine":
+            assert all(c.ok for c in certify(problem, sol.x)), meta
+
+
+def test_activeset_warm_start_reaches_the_same_optimum(corpus) -> None:
+    """Started from a perturbed answer (what the MPC's warm start is), the backend still reaches
+    a certified optimum: the start changes the path, not the answer."""
+    problems = [(p, m) for p, m in corpus if m["preset"] == "fine"][::8]
+    for problem, meta in problems:
+        cold = solve(problem, backend="activeset")
+        rng = np.random.default_rng(0)
+        warm = solve(problem, backend="activeset", x0=cold.x + 0.01 * rng.standard_normal(problem.n))
+        assert all(c.ok for c in certify(problem, warm.x)), meta
+        np.testing.assert_allclose(warm.violation_norms, cold.violation_norms, rtol=1e-6, atol=1e-8)
+
+
+def test_activeset_rejects_bad_options_by_name(corpus) -> None:
+    from baselines.lexls import ProblemError
+
+    problem = corpus[0][0]
+    with pytest.raises(ProblemError, match=r"max_iter=0 must be an int >= 1"):
+        solve(problem, backend="activeset", max_iter=0)
+    with pytest.raises(ProblemError, match=r"rcond=-1.0 must be a finite number >= 0"):
+        solve(problem, backend="activeset", rcond=-1.0)
