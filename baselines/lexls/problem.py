@@ -183,9 +183,8 @@ class Level:
         lev = object.__new__(cls)
         for arr in (A, lower, upper, weights):
             arr.setflags(write=False)
-        for key, value in (("A", A), ("lower", lower), ("upper", upper), ("weights", weights),
-                           ("name", name), ("_index", index)):
-            object.__setattr__(lev, key, value)
+        # the fields set at once (what the frozen dataclass's object.__setattr__ does one by one)
+        lev.__dict__.update(A=A, lower=lower, upper=upper, weights=weights, name=name, _index=index)
         return lev
 
     def _with_index(self, index: int) -> Level:

@@ -30,7 +30,9 @@ if it is an equality level (the MPC's objectives) step 1 finishes the solve.
 
 from __future__ import annotations
 
+import math
 import time
+from itertools import accumulate
 from typing import Any
 
 import numpy as np
@@ -54,15 +56,14 @@ class _Infeasible(Exception):
     """quadprog found the constraints inconsistent."""
 
 
-def _qp(P: Array, q: Array, E: Array, e: Array, G: Array, g: Array) -> tuple[Array, Array]:
-    """``min 0.5 z'Pz + q'z`` s.t. ``E z = e``, ``G z >= g``: ``(z, multipliers of G's rows)``."""
+def _qp(P: Array, q: Array, C: Array, b: Array, meq: int) -> tuple[Array, Array]:
+    """``min 0.5 z'Pz + q'z`` s.t. ``C z = b`` on the first ``meq`` rows of ``C`` (``[E; G]``) and
+    ``C z >= b`` on the others: ``(z, multipliers of the inequality rows)``."""
     import quadprog  # local: importing the package must not need the solver
 
-    C = np.vstack([E, G])
-    b = np.concatenate([e, g])
     try:
         if b.size:
-            z, _f, _xu, _it, _lag, _act = quadprog.solve_qp(P, -q, C.T, b, E.shape[0])
+            z, _f, _xu, _it, _lag, _act = quadprog.solve_qp(P, -q, C.T, b, meq)
         else:
             z, _f, _xu, _it, _lag, _act = quadprog.solve_qp(P, -q)
     except ValueError as exc:
@@ -70,23 +71,25 @@ def _qp(P: Array, q: Array, E: Array, e: Array, G: Array, g: Array) -> tuple[Arr
         if "inconsistent" in text:
             raise _Infeasible(text) from exc
         raise SolverError(f"quadprog failed: {text}") from exc
-    return np.asarray(z), np.asarray(_lag)[E.shape[0]:]
+    return np.asarray(z), np.asarray(_lag)[meq:]
 
 
-def _two_sided(C: Array, lo: Array, up: Array) -> tuple[Array, Array, Array]:
-    """Rows ``lo <= C y <= up`` as ``G y >= g`` (``rows`` maps each G row to its C row)."""
+def _two_sided(C: Array, lo: Array, up: Array) -> tuple[Array, Array]:
+    """Rows ``lo <= C y <= up`` as ``G y >= g``: the rows with a finite ``lo``, then those with a
+    finite ``up`` (negated)."""
     fl = np.isfinite(lo)
     fu = np.isfinite(up)
-    rows = np.concatenate([np.flatnonzero(fl), np.flatnonzero(fu)])
-    G = np.vstack([C[fl], -C[fu]])
-    g = np.concatenate([lo[fl], -up[fu]])
-    return G, g, rows
+    return np.concatenate((C[fl], -C[fu])), np.concatenate((lo[fl], -up[fu]))
 
 
 class _State:
-    """The kept set in the current coordinates ``x = x0 + Z y``."""
+    """The kept set in the current coordinates ``x = x0 + Z y``.
+
+    :meth:`hard` is computed once per state: setting ``x`` or ``widen``, or changing the kept
+    rows, forgets it."""
 
     def __init__(self, n: int, x0: Array, widen: float) -> None:
+        self._hard: tuple[Array, Array] | None = None
         self.widen = widen
         self.x = x0
         self.Z = np.eye(n)
@@ -95,6 +98,26 @@ class _State:
         self.hl = np.zeros(0)
         self.hu = np.zeros(0)
         self.violated = np.zeros(0, dtype=bool)  # kept rows violated when kept
+
+    @property
+    def x(self) -> Array:
+        """The current point."""
+        return self._x
+
+    @x.setter
+    def x(self, value: Array) -> None:
+        self._x = value
+        self._hard = None
+
+    @property
+    def widen(self) -> float:
+        """The kept bands' rounding room (relative)."""
+        return self._widen
+
+    @widen.setter
+    def widen(self, value: float) -> None:
+        self._widen = value
+        self._hard = None
 
     def keep(self, A: Array, lo: Array, up: Array, rank_tol: float) -> None:
         """Keep rows ``A`` at the current point: equality rows fixed (eliminated), the others in
@@ -106,18 +129,20 @@ class _State:
         is_eq = lo == up
         self._fix(A[is_eq], rank_tol)
         ne = ~is_eq
-        self.H = np.vstack([self.H, A[ne]])
-        self.hl = np.concatenate([self.hl, np.minimum(lo[ne], ax[ne])])
-        self.hu = np.concatenate([self.hu, np.maximum(up[ne], ax[ne])])
-        self.violated = np.concatenate([self.violated, viol[ne] > 0.0])
+        self.H = np.concatenate((self.H, A[ne]))
+        self.hl = np.concatenate((self.hl, np.minimum(lo[ne], ax[ne])))
+        self.hu = np.concatenate((self.hu, np.maximum(up[ne], ax[ne])))
+        self.violated = np.concatenate((self.violated, viol[ne] > 0.0))
+        self._hard = None
 
     def _fix(self, rows: Array, rank_tol: float) -> None:
         if rows.shape[0] == 0:
             return
-        self.eq = np.vstack([self.eq, rows])
+        self.eq = np.concatenate((self.eq, rows))
         _u, sv, vt = np.linalg.svd(self.eq, full_matrices=True)
         r = int(np.sum(sv > rank_tol * max(float(sv[0]), 1e-300))) if sv.size else 0
         self.Z = vt[r:].T
+        self._hard = None
 
     def pin(self, rank_tol: float) -> bool:
         """Fix every kept row that was violated when kept (at its current value); False if none.
@@ -130,10 +155,19 @@ class _State:
         v = self.violated
         self._fix(self.H[v], rank_tol)
         self.H, self.hl, self.hu, self.violated = self.H[~v], self.hl[~v], self.hu[~v], v[~v]
+        self._hard = None
         return True
 
     def hard(self) -> tuple[Array, Array]:
-        """The kept bands as ``G y >= g`` in ``y``."""
+        """The kept bands as ``G y >= g`` in ``y`` (computed once per state: the arrays are
+        shared, not to be written to)."""
+        if self._hard is None:
+            self._hard = self._bands()
+        return self._hard
+
+    def _bands(self) -> tuple[Array, Array]:
+        if self.H.shape[0] == 0:
+            return np.zeros((0, self.Z.shape[1])), np.zeros(0)
         HZ = self.H @ self.Z
         hx = self.H @ self.x
         # widened by a few ulps of the row values, so that a band tight at x (a vertex) still
@@ -143,17 +177,22 @@ class _State:
         # a band that an earlier level set
         lo = np.minimum(self.hl - hx, 0.0) - d
         up = np.maximum(self.hu - hx, 0.0) + d
-        G, g, _ = _two_sided(HZ, lo, up)
-        return G, g
+        return _two_sided(HZ, lo, up)
 
 
-def _level_rows(levels: tuple, first: int, last: int) -> tuple[Array, Array, Array]:
-    if last < first:
-        n = levels[0].A.shape[1]
-        return np.zeros((0, n)), np.zeros(0), np.zeros(0)
-    A = np.vstack([lev.A for lev in levels[first:last + 1]])
-    return (A, np.concatenate([lev.lower for lev in levels[first:last + 1]]),
-            np.concatenate([lev.upper for lev in levels[first:last + 1]]))
+class _Rows:
+    """Every level's rows stacked once per solve; :meth:`levels` slices them."""
+
+    def __init__(self, levels: tuple) -> None:
+        self.A = np.concatenate([lev.A for lev in levels])
+        self.lower = np.concatenate([lev.lower for lev in levels])
+        self.upper = np.concatenate([lev.upper for lev in levels])
+        self.start = [0, *accumulate(lev.A.shape[0] for lev in levels)]
+
+    def levels(self, first: int, last: int) -> tuple[Array, Array, Array]:
+        """The rows of levels ``first..last`` (none if ``last < first``)."""
+        rows = slice(self.start[first], self.start[max(last + 1, first)])
+        return self.A[rows], self.lower[rows], self.upper[rows]
 
 
 def _hard_qp(st: _State, A: Array, lo: Array, up: Array, P: Array, q: Array) -> Array:
@@ -167,21 +206,31 @@ def _hard_qp(st: _State, A: Array, lo: Array, up: Array, P: Array, q: Array) -> 
     AZ = A @ st.Z
     ax = A @ st.x
     is_eq = lo == up
-    Gk, gk, _ = _two_sided(AZ[~is_eq], lo[~is_eq] - ax[~is_eq], up[~is_eq] - ax[~is_eq])
+    ne = ~is_eq
+    AZn, lo_n, up_n = AZ[ne], lo[ne] - ax[ne], up[ne] - ax[ne]
+    fl = np.isfinite(lo_n)
+    fu = np.isfinite(up_n)
     Gh, gh = st.hard()
-    y, _ = _qp(P, q, AZ[is_eq], lo[is_eq] - ax[is_eq], np.vstack([Gh, Gk]), np.concatenate([gh, gk]))
+    # [equality rows; kept bands; these rows' lower bounds; their upper bounds (negated)]
+    C = np.concatenate((AZ[is_eq], Gh, AZn[fl], -AZn[fu]))
+    b = np.concatenate((lo[is_eq] - ax[is_eq], gh, lo_n[fl], -up_n[fu]))
+    y, _ = _qp(P, q, C, b, int(np.count_nonzero(is_eq)))
     return y
 
 
-def _final_cost(st: _State, lev: Any, reg: float) -> tuple[Array, Array]:
-    """The last (equality) level plus ``reg N^2 ||x||^2`` as a QP cost in ``y``."""
-    w2 = lev.weights**2
+def _final_cost(st: _State, lev: Any, reg: float, w2: Array, N2: float) -> tuple[Array, Array]:
+    """The last (equality) level plus ``reg N^2 ||x||^2`` as a QP cost in ``y`` (``w2`` its
+    squared weights, ``N2`` its largest weighted squared row norm or 1: :func:`_norm2`)."""
     AZ = lev.A @ st.Z
     res = lev.upper - lev.A @ st.x
-    N2 = float(np.max(w2 * np.sum(lev.A**2, axis=1), initial=0.0)) or 1.0
     P = 2.0 * (AZ.T @ (w2[:, None] * AZ)) + 2.0 * reg * N2 * (st.Z.T @ st.Z)
     q = -2.0 * AZ.T @ (w2 * res) + 2.0 * reg * N2 * (st.Z.T @ st.x)
     return P, q
+
+
+def _norm2(lev: Any, w2: Array) -> float:
+    """The level's largest weighted squared row norm ``max w_i^2 |a_i|^2`` (1 if it is 0)."""
+    return float(np.max(w2 * np.sum(lev.A**2, axis=1), initial=0.0)) or 1.0
 
 
 def _ls_level(st: _State, lev: Any, opts: dict[str, Any],
@@ -204,7 +253,7 @@ def _ls_level(st: _State, lev: Any, opts: dict[str, Any],
         return st.x, 0
     AZ = A @ Z
     ax = A @ st.x
-    N2 = float(np.max(w**2 * np.sum(A**2, axis=1), initial=0.0)) or 1.0
+    N2 = _norm2(lev, w**2)
     rho = opts["rho"] * N2
     is_eq = lo == up
     if m <= opts["soft_rows"] or guess is None:
@@ -213,38 +262,57 @@ def _ls_level(st: _State, lev: Any, opts: dict[str, Any],
         ag = A @ guess
         soft = is_eq | (ag < lo) | (ag > up)
     Gh, gh = st.hard()
+    # the rows' bounds relative to the current point, and which are finite (one-sided rows)
+    lo_r = lo - ax
+    up_r = up - ax
+    flo = np.isfinite(lo_r)
+    fup = np.isfinite(up_r)
     solves = 0
     while True:
         S = np.flatnonzero(soft)
         hrd = np.flatnonzero(~soft)
         ms = S.size
-        P = np.zeros((r + ms, r + ms))
-        P[np.arange(r), np.arange(r)] = 2.0 * rho
-        P[np.arange(r, r + ms), np.arange(r, r + ms)] = 2.0 * w[S] ** 2
-        # soft rows: A_S (x + Z y) - v in [lo, up]; hard rows: A_H (x + Z y) in [lo, up]
-        Cs = np.hstack([AZ[S], -np.eye(ms)])
+        P = np.diag(np.concatenate((np.full(r, 2.0 * rho), 2.0 * w[S] ** 2)))
+        # soft rows: A_S (x + Z y) - v in [lo, up]; hard rows: A_H (x + Z y) in [lo, up]. C is
+        # [soft equality rows; soft rows' lower bounds; their upper bounds; the same for the
+        # hard rows; the kept bands], the upper-bound rows negated; the slack columns of a soft
+        # row are those of -I (-1 at its slack, -0.0 elsewhere), of the other rows 0
         eqs = is_eq[S]
-        Gs, gs, _ = _two_sided(Cs[~eqs], lo[S][~eqs] - ax[S][~eqs], up[S][~eqs] - ax[S][~eqs])
-        Ch = np.hstack([AZ[hrd], np.zeros((hrd.size, ms))])
-        Gk, gk, hrow = _two_sided(Ch, lo[hrd] - ax[hrd], up[hrd] - ax[hrd])
-        Gkept = np.hstack([Gh, np.zeros((Gh.shape[0], ms))])
-        E = Cs[eqs]
-        e = lo[S][eqs] - ax[S][eqs]
-        G = np.vstack([Gs, Gk, Gkept])
-        g = np.concatenate([gs, gk, gh])
+        sl = ~eqs & flo[S]
+        su = ~eqs & fup[S]
+        hl = flo[hrd]
+        hu = fup[hrd]
+        pos = np.concatenate((np.flatnonzero(eqs), np.flatnonzero(sl), np.flatnonzero(su)))
+        hrow = np.concatenate((np.flatnonzero(hl), np.flatnonzero(hu)))
+        rows = hrd[hrow]
+        meq = int(np.count_nonzero(eqs))
+        first_hard = pos.size - meq  # the first hard row among the inequality rows
+        hard_rows = first_hard + hrow.size
+        top = pos.size + hrow.size
+        C = np.empty((top + Gh.shape[0], r + ms))
+        C[:pos.size, :r] = AZ[S[pos]]
+        C[:pos.size, r:] = -0.0
+        C[np.arange(pos.size), r + pos] = -1.0
+        C[pos.size:top, :r] = AZ[rows]
+        C[pos.size:, r:] = 0.0
+        C[top:, :r] = Gh
+        for neg in (slice(meq + int(np.count_nonzero(sl)), pos.size),
+                    slice(pos.size + int(np.count_nonzero(hl)), top)):
+            np.negative(C[neg], out=C[neg])
+        lo_s, up_s, lo_h, up_h = lo_r[S], up_r[S], lo_r[hrd], up_r[hrd]
+        b = np.concatenate((lo_s[eqs], lo_s[sl], -up_s[su], lo_h[hl], -up_h[hu], gh))
         centre = np.zeros(r)
         try:
             for it in range(opts["prox_iter"]):
                 q = np.zeros(r + ms)
                 q[:r] = -2.0 * rho * centre
-                z, lag = _qp(P, q, E, e, G, g)
+                z, lag = _qp(P, q, C, b, meq)
                 solves += 1
                 step = float(np.max(np.abs(z[:r] - centre), initial=0.0))
                 centre = z[:r]
                 # a hard row with multiplier lam would, given a slack, be violated by
                 # lam / (2 w^2): it joins S (checked after the first solve of each S)
-                lam = lag[Gs.shape[0]:Gs.shape[0] + Gk.shape[0]]
-                rows = hrd[hrow]
+                lam = lag[first_hard:hard_rows]
                 wants = rows[lam > 2.0 * w[rows] ** 2 * opts["viol_tol"]]
                 if wants.size:  # not optimal: every hard row at its bound joins S
                     wants = np.union1d(wants, rows[lam > 0.0])
@@ -314,7 +382,7 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     t0 = time.perf_counter()
     for key in ("reg", "rho", "prox_tol", "rank_tol", "viol_tol", "widen", "max_widen"):
         v = options[key]
-        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             raise ProblemError(f"option {key}={v!r} must be a finite number >= 0")
     if options["guess"] not in ("daqp", "objective"):
         raise ProblemError(f"option guess={options['guess']!r} must be 'daqp' or 'objective'")
@@ -326,8 +394,11 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     L = len(levels)
     n = problem.n
     st = _State(n, np.zeros(n), options['widen'])
+    rows = _Rows(levels)
     last = levels[-1]
     last_eq = bool(np.all(last.lower == last.upper))
+    last_w2 = last.weights**2
+    last_N2 = _norm2(last, last_w2)
     qps = 0
     ls_levels: list[int] = []
     merged_at: int | None = None
@@ -342,7 +413,7 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
         #    level that could not be met: the next one rarely can, and its own QP says so)
         if last_eq and k == L - 1:  # only the last level left: its QP over the kept set
             def final() -> Array:
-                P, q = _final_cost(st, last, options["reg"])
+                P, q = _final_cost(st, last, options["reg"], last_w2, last_N2)
                 return _hard_qp(st, np.zeros((0, n)), np.zeros(0), np.zeros(0), P, q)
 
             y, n_qp = _robust(st, final, options, remedies, f"level {k} ({last.name!r})")
@@ -351,8 +422,8 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
             merged_at = k
             break
         if last_eq and not violated:
-            A, lo, up = _level_rows(levels, k, L - 2)
-            P, q = _final_cost(st, last, options["reg"])
+            A, lo, up = rows.levels(k, L - 2)
+            P, q = _final_cost(st, last, options["reg"], last_w2, last_N2)
             try:
                 qps += 1
                 y = _hard_qp(st, A, lo, up, P, q)
@@ -369,7 +440,7 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
             y_good = np.zeros(r)
             while bad - good > 1:
                 mid = (good + bad) // 2
-                A, lo, up = _level_rows(levels, k, mid)
+                A, lo, up = rows.levels(k, mid)
                 try:
                     qps += 1
                     y_good = _hard_qp(st, A, lo, up, np.eye(r), np.zeros(r))
@@ -377,7 +448,7 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
                 except _Infeasible:
                     bad = mid
             if good >= k:
-                A, lo, up = _level_rows(levels, k, good)
+                A, lo, up = rows.levels(k, good)
                 st.x = st.x + st.Z @ y_good
                 st.keep(A, lo, up, rank_tol)
         # 3. the next level by least squares
@@ -395,7 +466,7 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
             if guess is None and last_eq:
                 try:
                     qps += 1
-                    P, q = _final_cost(st, last, options["reg"])
+                    P, q = _final_cost(st, last, options["reg"], last_w2, last_N2)
                     guess = st.x + st.Z @ _hard_qp(st, np.zeros((0, n)), np.zeros(0), np.zeros(0), P, q)
                 except _Infeasible:
                     guess = st.x

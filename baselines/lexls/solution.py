@@ -7,6 +7,7 @@ that two backends can be compared on what they actually return.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import accumulate
 from typing import Any
 
 import numpy as np
@@ -70,7 +71,17 @@ def make_solution(problem: LexProblem, x: NDArray[np.float64], *, status: str, i
     """
     x = np.array(x, dtype=np.float64, copy=True)
     x.setflags(write=False)
-    viols = tuple(lev.violation(x) for lev in problem.levels)
-    norms = np.array([float(np.sum((lev.weights * v) ** 2))
-                      for lev, v in zip(problem.levels, viols)])
+    levels = problem.levels
+    # each level's A x on its own (the same products as Level.violation), then the element-wise
+    # rest for all levels at once (the same values) and each level's sum of its own slice
+    ax = np.concatenate([lev.A @ x for lev in levels])
+    lower = np.concatenate([lev.lower for lev in levels])
+    upper = np.concatenate([lev.upper for lev in levels])
+    weights = np.concatenate([lev.weights for lev in levels])
+    v = ax - np.clip(ax, lower, upper)
+    sq = (weights * v) ** 2
+    bounds = [0, *accumulate(lev.A.shape[0] for lev in levels)]
+    viols = tuple(v[a:b] for a, b in zip(bounds[:-1], bounds[1:]))
+    # np.add.reduce(., None) is what np.sum calls, without its Python wrapper
+    norms = np.array([float(np.add.reduce(sq[a:b], None)) for a, b in zip(bounds[:-1], bounds[1:])])
     return LexSolution(x, viols, norms, status, int(iterations), float(solve_time), backend, extras)
