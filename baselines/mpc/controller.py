@@ -198,9 +198,13 @@ class MPCController:
         A_all = np.vstack([b.A for b in parts]).astype(np.float64, copy=False)
         lower_all = np.concatenate([b.lower for b in parts]).astype(np.float64, copy=False)
         upper_all = np.concatenate([b.upper for b in parts]).astype(np.float64, copy=False)
-        weights_all = np.concatenate(
-            [b.weights if b.weights is not None else np.ones(b.rows) for b in parts]
-        ).astype(np.float64, copy=False)
+        # weight 1 where a block has none: one array of ones, the weighted blocks copied in
+        weights_all = np.ones(A_all.shape[0])
+        start = 0
+        for b in parts:
+            if b.weights is not None:
+                weights_all[start:start + b.rows] = b.weights
+            start += b.rows
         trusted = bool(
             np.isfinite(A_all).all() and not np.isnan(lower_all).any() and not np.isnan(upper_all).any()
             and np.all(lower_all <= upper_all) and not np.any(upper_all == -np.inf)

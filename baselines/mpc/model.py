@@ -215,6 +215,9 @@ class MPCModel:
         self.Mc = eye + 0.5 * (d_map + e_map)
         self.Mv = 0.5 * w * (d_map - e_map)
         self.stop_row = d_map[0]  # d_0 = stop_row @ P  when (S) holds
+        self._eye = eye  # the map of p onto P
+        # com_maps' matrices per (layout.n, axis)
+        self._map_matrices: dict[tuple[int, int], dict[str, np.ndarray]] = {}
         # The settling tail after t_N: with (S) and the CoP held at p_N the CoM obeys
         # c(t_N + tau) = p_N + (c_N - p_N) exp(-w tau). Its speed w |c_N - p_N| exp(-w tau) is at most
         # max_speed exp(-w tau) with max_speed = w * (CoM box half-diagonal + CoP box half-diagonal)
@@ -259,20 +262,30 @@ class MPCModel:
         return Layout(horizon=self.horizon, footsteps=int(support.future.size))
 
     def com_maps(self, state: RobotState, layout: Layout, axis: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """Affine maps (matrix (N+1, n), constant (N+1,)) of c, c_dot and p at instants 0..N."""
+        """Affine maps (matrix (N+1, n), constant (N+1,)) of c, c_dot and p at instants 0..N.
+
+        The matrices depend only on the layout and the axis: they are built once per
+        ``(layout.n, axis)`` and shared, read-only; the constants are the state's."""
         N = self.horizon
         p0 = state.com[0, axis] - state.com[2, axis] / self.omega**2
         eta0 = state.com[0, axis] - state.com[1, axis] / self.omega
         e0 = eta0 - p0
+        mats = self._map_matrices.get((layout.n, axis))
+        if mats is None:
+            mats = {}
+            for name, M in (("c", self.Mc), ("v", self.Mv), ("p", self._eye)):
+                mat = np.zeros((N + 1, layout.n))
+                mat[:, layout.cop(axis)] = M[:, 1:]
+                mat.setflags(write=False)
+                mats[name] = mat
+            self._map_matrices[(layout.n, axis)] = mats
         out = {}
         for name, M, ecoef in (
             ("c", self.Mc, 0.5 * self.e_decay * e0),
             ("v", self.Mv, -0.5 * self.omega * self.e_decay * e0),
-            ("p", np.eye(N + 1), np.zeros(N + 1)),
+            ("p", self._eye, np.zeros(N + 1)),
         ):
-            mat = np.zeros((N + 1, layout.n))
-            mat[:, layout.cop(axis)] = M[:, 1:]
-            out[name] = (mat, M[:, 0] * p0 + ecoef)
+            out[name] = (mats[name], M[:, 0] * p0 + ecoef)
         return out
 
     # ------------------------------------------------------------------ blocks
@@ -480,8 +493,9 @@ class MPCModel:
         rows = self.collision_rows(terms)
         if rows is None:
             return {}
-        P = len(terms.zones)
-        return {f"collision@{k}": Block(rows.A[k - 1], rows.lower[k - 1], np.full(P, np.inf))
+        upper = np.full(len(terms.zones), np.inf)  # shared by the blocks: read-only
+        upper.setflags(write=False)
+        return {f"collision@{k}": Block(rows.A[k - 1], rows.lower[k - 1], upper)
                 for k in range(1, self.horizon + 1)}
 
     @block("settle")
