@@ -218,3 +218,21 @@ def test_harness_refuses_an_object_that_is_not_a_policy(tmp_path):
     with pytest.raises(ConfigError, match="has no predict"):
         evaluate({"x": _NoPredict()}, paper_grid(1)[:1], executor="serial", progress=False)
     assert not any(tmp_path.iterdir())
+
+
+def test_a_block_with_weights_of_the_wrong_length_is_named(monkeypatch):
+    from baselines.mpc.model import Block
+
+    original = MPCModel.block_walking
+
+    def bad_weights(self, terms):
+        b = original(self, terms)
+        return Block(b.A, b.lower, b.upper, np.ones(b.rows + 1))
+
+    monkeypatch.setitem(__import__("baselines.mpc.model", fromlist=["_BLOCK_METHODS"])._BLOCK_METHODS,
+                        "walking", bad_weights)
+    ctrl = mpc_ttd()
+    state = Plant(RobotConfig(), preset("fine")).initial_state()
+    zones = DangerZones(0.0, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.arange(0))
+    with pytest.raises(ConfigError, match=r"block 'walking' has \d+ rows but weights of shape \(\d+,\)"):
+        ctrl.step(state, zones, np.array([0.5, 0.0]))

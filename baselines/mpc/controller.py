@@ -204,6 +204,10 @@ class MPCController:
         start = 0
         for b in parts:
             if b.weights is not None:
+                if np.shape(b.weights) != (b.rows,):
+                    name = next(k for k, v in blocks.items() if v is b)
+                    raise ConfigError(f"block {name!r} has {b.rows} rows but weights of shape "
+                                      f"{np.shape(b.weights)}; expected ({b.rows},)")
                 weights_all[start:start + b.rows] = b.weights
             start += b.rows
         trusted = bool(
