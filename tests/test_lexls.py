@@ -201,9 +201,9 @@ def test_messages_name_level_index_and_name() -> None:
 
 def test_backend_not_found_lists_and_suggests() -> None:
     p = LexProblem((Level.equality([[1.0]], [0.0]),))
-    with pytest.raises(BackendNotFound, match=r"'daqq'.*\['sequential', 'daqp', 'cascade'\].*did you mean 'daqp'"):
+    with pytest.raises(BackendNotFound, match=r"'daqq'.*\['sequential', 'daqp', 'cascade', 'activeset'\].*did you mean 'daqp'"):
         solve(p, "daqq")
-    assert backends() == ("sequential", "daqp", "cascade")
+    assert backends() == ("sequential", "daqp", "cascade", "activeset")
 
 
 def test_unknown_option_and_bad_x0() -> None:

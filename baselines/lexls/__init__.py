@@ -1,7 +1,7 @@
 """Lexicographic (prioritised) linear least squares.
 
 Levels of rows ``lower <= A x <= upper`` are minimised in priority order: level 0's weighted
-squared violation first, then level 1's among the minimisers of level 0, and so on. Three
+squared violation first, then level 1's among the minimisers of level 0, and so on. Four
 backends give the same answer (to their accuracy):
 
 ``"sequential"`` (default)
@@ -13,6 +13,9 @@ backends give the same answer (to their accuracy):
 ``"cascade"``
     The reference: one QP per level (Kanoun et al. 2011) over ProxQP or any qpsolvers backend
     (see :mod:`baselines.lexls.cascade_`).
+``"activeset"``
+    Opt-in: one primal active-set method carried across the levels, compiled by numba (see
+    :mod:`baselines.lexls.activeset_`; the first call compiles, later processes load a cache).
 
 Uniqueness rule (both backends): level ``k`` minimises
 ``sum_i (w_i v_i)^2 + reg * N_k^2 * ||x||^2`` with ``N_k = max_i w_i ||a_i||`` and
@@ -68,7 +71,8 @@ def solve(problem: LexProblem, backend: str = "sequential", *, x0: ArrayLike | N
     backend : str, default "sequential"
         One of :func:`backends`.
     x0 : array_like, shape (n,), optional
-        Warm start (used by ``"daqp"``; ignored by ``"cascade"``).
+        Warm start (used by ``"daqp"`` and ``"activeset"``, its starting point; ignored by
+        ``"cascade"`` and ``"sequential"``).
     **options
         Backend options; see ``daqp_.OPTIONS`` / ``cascade_.OPTIONS`` and the backend functions.
         ``reg`` (both, default 1e-8) is the relative Tikhonov weight of the uniqueness rule.
