@@ -368,13 +368,34 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                         Z = _shrink(Z, A[block])
                         zk = k_new
                     k = k_new
-                zero_steps = zero_steps + 1 if alpha == 0.0 else 0
-                if zero_steps >= 3:
-                    bland = True
-                if alpha > 0.0:
-                    x = x + alpha * p
-                elif k == k_before:  # the model promises a decrease the cost does not have
-                    stalled = True  # (rounding): x is stationary to rounding
+                xn = np.sqrt(np.dot(x, x))
+                if alpha * pn <= 1e-15 * (1.0 + xn) and k == k_before:
+                    # no real move: satisfied rows at their bound that the step would violate
+                    # join the model (exact at the bound, an over-estimate on their satisfied
+                    # side), and the step is recomputed; if there are none, the model promises
+                    # a decrease the cost does not have (rounding): x is stationary to rounding
+                    joined = 0
+                    for i in range(mk):
+                        if vst[i] == 0:
+                            eps = 1e-12 * (rnorm[s0 + i] * xn + 1.0)
+                            if sl[i] < 0.0 and axl[i] <= lol[i] + eps:
+                                vst[i] = -1
+                                joined += 1
+                            elif sl[i] > 0.0 and axl[i] >= upl[i] - eps:
+                                vst[i] = 1
+                                joined += 1
+                    zero_steps += 1
+                    if zero_steps >= 3:
+                        bland = True
+                    if joined > 0:
+                        continue
+                    stalled = True
+                else:
+                    zero_steps = zero_steps + 1 if alpha == 0.0 else 0
+                    if zero_steps >= 3:
+                        bland = True
+                    if alpha > 0.0:
+                        x = x + alpha * p
                 if not stalled:
                     # re-classify the level's rows at the new point
                     axl = Al @ x

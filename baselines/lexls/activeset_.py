@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import sequential_
 from .errors import ProblemError, SolverError
 from .problem import LexProblem
 from .solution import LexSolution, make_solution
@@ -58,7 +59,8 @@ Array = NDArray[np.float64]
 
 #: Options accepted by :func:`solve_activeset` and their defaults.
 OPTIONS: dict[str, Any] = {"reg": 1e-10, "rank_tol": 1e-10, "rcond": 1e-12, "dual_tol": 1e-9,
-                           "decrease_tol": 1e-14, "max_iter": 20, "gram_tol": 1e-8}
+                           "decrease_tol": 1e-14, "max_iter": 20, "gram_tol": 1e-8,
+                           "merged_first": True}
 
 
 def _compiled() -> Any:
@@ -90,7 +92,11 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     dependent on the working rows, ``rcond`` the least-squares solve's relative singular-value
     cut, ``dual_tol`` the relative multiplier size that makes a working row leave, ``decrease_tol``
     the relative predicted decrease below which a point is stationary, ``max_iter`` the iteration
-    cap per level, times (rows + variables). ``x0`` is the starting point (default 0).
+    cap per level, times (rows + variables), ``gram_tol`` the Cholesky pivot ratio below which
+    the model's step is solved by SVD, ``merged_first`` whether to try the sequential backend's
+    merged QP first (every level but the last met at once: then that QP's point is the answer,
+    the same bits as the sequential backend's; else the active-set method runs). ``x0`` is the
+    active-set method's starting point (default 0).
 
     Raises
     ------
@@ -104,6 +110,16 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
             raise ProblemError(f"option {key}={v!r} must be a finite number >= 0")
     if not (isinstance(options["max_iter"], int) and options["max_iter"] >= 1):
         raise ProblemError(f"option max_iter={options['max_iter']!r} must be an int >= 1")
+    if not isinstance(options["merged_first"], bool):
+        raise ProblemError(f"option merged_first={options['merged_first']!r} must be a bool")
+    if options["merged_first"]:
+        # the common MPC step: every level but the last can be met at once, and one QP (the
+        # sequential backend's first, the same bits) is the answer
+        x = sequential_.merged_attempt(problem, float(options["reg"]), sequential_.OPTIONS["widen"])
+        if x is not None and np.all(np.isfinite(x)):
+            return make_solution(problem, x, status="optimal", iterations=1,
+                                 solve_time=time.perf_counter() - t0, backend="activeset",
+                                 extras={"merged": True, "level_iterations": (), "working_rows": -1})
     kern = _compiled()
     A, lo, up, w, bp = problem.stacked()
     starts = np.concatenate([[0], bp]).astype(np.int64)
@@ -121,5 +137,5 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
                           f"{int(iters[at])} iterations")
     return make_solution(problem, x, status="optimal", iterations=int(iters.sum()),
                          solve_time=time.perf_counter() - t0, backend="activeset",
-                         extras={"level_iterations": tuple(int(i) for i in iters),
+                         extras={"merged": False, "level_iterations": tuple(int(i) for i in iters),
                                  "working_rows": int(k)})

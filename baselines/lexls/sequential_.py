@@ -42,7 +42,7 @@ from .errors import ProblemError, SolverError
 from .problem import LexProblem
 from .solution import LexSolution, make_solution
 
-__all__ = ["solve_sequential", "OPTIONS"]
+__all__ = ["solve_sequential", "merged_attempt", "OPTIONS"]
 
 Array = NDArray[np.float64]
 
@@ -360,6 +360,29 @@ def _robust(st: _State, fn: Any, options: dict[str, Any], remedies: list[str],
             raise SolverError(f"quadprog calls the QP of {what} inconsistent although its kept "
                               f"set contains the current point ({exc}; remedies tried: "
                               f"{', '.join(remedies) or 'none'})") from exc
+
+
+def merged_attempt(problem: LexProblem, reg: float, widen: float) -> Array | None:
+    """The first step of :func:`solve_sequential` alone: every level but the last hard, the last
+    (an equality level) as the QP's cost plus ``reg N^2 ||x||^2``. Returns that QP's point when
+    it is feasible (then it is the lexicographic optimum, the same bits as
+    :func:`solve_sequential`'s answer), else None (also when the last level is not an equality
+    level or the problem has one level)."""
+    levels = problem.levels
+    L = len(levels)
+    last = levels[-1]
+    if L < 2 or not bool(np.all(last.lower == last.upper)):
+        return None
+    n = problem.n
+    st = _State(n, np.zeros(n), widen)
+    w2 = last.weights**2
+    A, lo, up = _Rows(levels).levels(0, L - 2)
+    P, q = _final_cost(st, last, reg, w2, _norm2(last, w2))
+    try:
+        y = _hard_qp(st, A, lo, up, P, q)
+    except _Infeasible:
+        return None
+    return st.x + st.Z @ y
 
 
 def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
