@@ -97,12 +97,14 @@ def test_small_random_hierarchies_agree(seed: int) -> None:
 
 
 @pytest.mark.parametrize("backend, seed", [("daqp", s) for s in range(3)]
-                         + [("cascade", s) for s in range(6)] + [("sequential", s) for s in range(6)])
+                         + [("cascade", s) for s in range(6)] + [("sequential", s) for s in range(6)]
+                         + [("activeset", s) for s in range(6)])
 def test_mpc_size_every_level_optimal_given_upper_levels(backend: str, seed: int) -> None:
     # lexicographic optimality certificate: no level can be improved without changing the levels
     # above it (an exact QP per level); DAQP's early stop or a biased cascade would fail it
     p = mpc_like(np.random.default_rng(100 + seed))
-    s = solve(p, backend)
+    # (activeset: its own method, not the sequential backend's merged QP)
+    s = solve(p, backend, **({"merged_first": False} if backend == "activeset" else {}))
     for k, lev in enumerate(p.levels):
         best = level_optimum(p, np.array(s.x), k)
         assert s.violation_norms[k] <= best + RTOL * abs(best) + 1e-9, (k, s.violation_norms[k], best)

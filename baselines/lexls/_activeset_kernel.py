@@ -244,7 +244,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
           reg: float, rank_tol: float, rcond: float, dual_tol: float, decrease_tol: float,
           max_iter: int, gram_tol: float) -> tuple:
     """The lexicographic optimum (see :mod:`baselines.lexls.activeset_`): ``(x, exit code,
-    level reached, iterations per level, working rows at the end)``."""
+    level reached, iterations per level, degeneracy widenings)``."""
     m, n = A.shape
     L = starts.size - 1
     x = x0.copy()
@@ -261,6 +261,8 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
     Qr = np.zeros((n, n + 1))
     Rr = np.zeros((n + 1, n + 1))
     iters = np.zeros(L, np.int64)
+    wid = np.full(m, 1e-12)  # each kept row's next degeneracy widening (relative)
+    widened = 0
     Z = np.eye(n)
     zk = 0  # Z is the null space of the first zk working rows
     for lev in range(L):
@@ -296,7 +298,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             it += 1
             if it > cap:
                 iters[lev] = it
-                return x, MAX_ITER, lev, iters, k
+                return x, MAX_ITER, lev, iters, widened
             nv = 0
             for i in range(mk):
                 if vst[i] != 0:
@@ -362,6 +364,28 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 alpha = _line_min(axl, sl, lol, upl, w2, sreg * sreg * np.dot(x, p),
                                   sreg * sreg * np.dot(p, p), a_hi)
                 k_before = k
+                if block >= 0 and alpha == 0.0 and zero_steps >= 20 and wid[block] <= 1e-9:
+                    # still cycling at a degenerate vertex under Bland's rule: every kept row at
+                    # a band edge (outside W) moves that edge out by a rounding-size, distinct
+                    # amount, ~1e-12 (1 + |a x|) (tenfold on each repeat for a row, at most
+                    # 1e-9), which breaks the ties (the perturbation remedy of active-set
+                    # solvers, like the sequential backend's band widening)
+                    for i in range(m):
+                        if not kept[i] or inW[i] or wid[i] > 1e-9:
+                            continue
+                        ax = np.dot(A[i], x)
+                        d = wid[i] * (1.0 + abs(ax)) * (1.0 + 0.1 * (i % 10))
+                        tight = 1e-12 * (1.0 + abs(ax))
+                        if ax - klo[i] <= tight:
+                            klo[i] -= d
+                            wid[i] *= 10.0
+                            widened += 1
+                        elif khi[i] - ax <= tight:
+                            khi[i] += d
+                            wid[i] *= 10.0
+                            widened += 1
+                    zero_steps = 0
+                    continue
                 if block >= 0 and alpha >= a_hi:
                     k_new = _add(Qr, Rr, W, k, inW, side, A, block, bside, rank_tol)
                     if k_new > k and zk == k:  # update the null space instead of recomputing it
@@ -414,7 +438,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             # stationary on W (or stalled by rounding): the multipliers of W's inequality rows decide
             if k == 0:
                 break
-            b = Qr[:, :k].T @ g
+            b = np.ascontiguousarray(Qr[:, :k]).T @ g
             nu = np.zeros(k)
             for j in range(k - 1, -1, -1):  # Rr nu = Qr^T g  (C_W^T = Qr Rr)
                 acc = b[j]
@@ -449,7 +473,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
         iters[lev] = it
         for q in range(n):
             if not np.isfinite(x[q]):
-                return x, NONFINITE, lev, iters, k
+                return x, NONFINITE, lev, iters, widened
         # keep the level: bands at its optimum, equalities fixed, violated rows into W
         for i in range(s0, s1):
             ax = axl[i - s0]
@@ -471,4 +495,4 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     Z = _shrink(Z, A[i])
                     zk = k_new
                 k = k_new
-    return x, OK, L, iters, k
+    return x, OK, L, iters, widened

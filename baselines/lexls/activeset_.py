@@ -119,13 +119,13 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
         if x is not None and np.all(np.isfinite(x)):
             return make_solution(problem, x, status="optimal", iterations=1,
                                  solve_time=time.perf_counter() - t0, backend="activeset",
-                                 extras={"merged": True, "level_iterations": (), "working_rows": -1})
+                                 extras={"merged": True, "level_iterations": (), "widened": 0})
     kern = _compiled()
     A, lo, up, w, bp = problem.stacked()
     starts = np.concatenate([[0], bp]).astype(np.int64)
     # fresh writable C arrays: numba compiles (and caches) one specialisation per array layout
     x_start = np.zeros(problem.n) if x0 is None else np.array(x0, dtype=np.float64)
-    x, code, at, iters, k = kern.solve(np.ascontiguousarray(A, dtype=np.float64), np.array(lo), np.array(up), np.array(w), starts,
+    x, code, at, iters, widened = kern.solve(np.ascontiguousarray(A, dtype=np.float64), np.array(lo), np.array(up), np.array(w), starts,
                                x_start, float(options["reg"]), float(options["rank_tol"]),
                                float(options["rcond"]), float(options["dual_tol"]),
                                float(options["decrease_tol"]), int(options["max_iter"]),
@@ -138,4 +138,4 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     return make_solution(problem, x, status="optimal", iterations=int(iters.sum()),
                          solve_time=time.perf_counter() - t0, backend="activeset",
                          extras={"merged": False, "level_iterations": tuple(int(i) for i in iters),
-                                 "working_rows": int(k)})
+                                 "widened": int(widened)})
