@@ -309,3 +309,17 @@ def test_cli_train_reward_weights(tmp_path: Path, capsys: pytest.CaptureFixture[
     with pytest.raises(SystemExit) as exit_info:  # argparse's own one-line usage error
         main(["train", "--reward-weights", "[1]", "--timesteps", "8", "--out", str(tmp_path / "bad2")])
     assert exit_info.value.code == 2 and "expected a JSON object" in capsys.readouterr().err
+
+
+def test_cli_train_with_the_activeset_solver_records_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from evaluation.cli import main
+
+    run = tmp_path / "activeset"
+    assert main(["train", "--algo", "ppo", "--timesteps", "16", "--n-envs", "1", "--max-time", "1", "--net-arch", "8",
+                 "--solver", "activeset", "--algo-kwargs", '{"n_steps": 16, "batch_size": 16}',
+                 "--eval-episodes", "0", "--no-progress", "--out", str(run)]) == 0
+    assert agents.read_metadata(run)["env_kwargs"]["controller_options"] == {"solver": "activeset"}
+    capsys.readouterr()
+    assert main(["train", "--solver", "activeste", "--timesteps", "8", "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "activeste" in err and "activeset" in err
