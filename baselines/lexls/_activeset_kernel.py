@@ -130,14 +130,20 @@ def _line_min(axl: Array, sl: Array, lo: Array, up: Array, w2: Array, c0: float,
 
 @njit(cache=True)
 def _add(Qr: Array, Rr: Array, W: NDArray[np.int64], k: int, inW: NDArray[np.bool_],
-         side: NDArray[np.int64], A: Array, i: int, s: int, rank_tol: float) -> int:
-    """Row ``i`` joins the working rows at side ``s`` if independent of them; the new count."""
+         side: NDArray[np.int64], A: Array, i: int, s: int, rank_tol: float, Z: Array,
+         zk: int) -> tuple:
+    """Row ``i`` joins the working rows at side ``s`` if independent of them. Returns the new
+    count and the null space ``Z`` with the count of rows it is of: when ``Z`` was up to date it
+    loses the row's direction (:func:`_shrink`) instead of being recomputed."""
     if k < A.shape[1] and _orth_add(Qr, Rr, k, A[i].copy(), rank_tol):
         W[k] = i
         inW[i] = True
         side[i] = s
-        return k + 1
-    return k
+        if zk == k:
+            Z = _shrink(Z, A[i])
+            zk = k + 1
+        return k + 1, Z, zk
+    return k, Z, zk
 
 
 @njit(cache=True)
@@ -387,11 +393,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     zero_steps = 0
                     continue
                 if block >= 0 and alpha >= a_hi:
-                    k_new = _add(Qr, Rr, W, k, inW, side, A, block, bside, rank_tol)
-                    if k_new > k and zk == k:  # update the null space instead of recomputing it
-                        Z = _shrink(Z, A[block])
-                        zk = k_new
-                    k = k_new
+                    k, Z, zk = _add(Qr, Rr, W, k, inW, side, A, block, bside, rank_tol, Z, zk)
                 xn = np.sqrt(np.dot(x, x))
                 if alpha * pn <= 1e-15 * (1.0 + xn) and k == k_before:
                     # no real move: satisfied rows at their bound that the step would violate
@@ -481,18 +483,10 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             if lo[i] == up[i]:
                 klo[i] = ax
                 khi[i] = ax
-                k_new = _add(Qr, Rr, W, k, inW, side, A, i, 0, rank_tol)
-                if k_new > k and zk == k:  # update the null space instead of recomputing it
-                    Z = _shrink(Z, A[i])
-                    zk = k_new
-                k = k_new
+                k, Z, zk = _add(Qr, Rr, W, k, inW, side, A, i, 0, rank_tol, Z, zk)
                 continue
             klo[i] = min(lo[i], ax)
             khi[i] = max(up[i], ax)
             if ax < lo[i] or ax > up[i]:
-                k_new = _add(Qr, Rr, W, k, inW, side, A, i, -1 if ax < lo[i] else 1, rank_tol)
-                if k_new > k and zk == k:  # update the null space instead of recomputing it
-                    Z = _shrink(Z, A[i])
-                    zk = k_new
-                k = k_new
+                k, Z, zk = _add(Qr, Rr, W, k, inW, side, A, i, -1 if ax < lo[i] else 1, rank_tol, Z, zk)
     return x, OK, L, iters, widened
