@@ -10,7 +10,9 @@ and 99th percentile of one ``env.step`` (wall time), and how many steps the solv
 exactly the same episodes in the same run, interleaved: round by round, each configuration is run
 once by this checkout and once by the reference, each in a fresh process (so both pay the same
 machine load), and the table gives both and their ratio. ``--solver-options JSON`` passes options
-to the MPC's solver in *this* checkout only (e.g. ``'{"rescue": true}'``).
+to the MPC's solver in *this* checkout only (e.g. ``'{"rescue": true}'``); ``--solver NAME`` picks
+this checkout's backend and ``--reference-solver NAME`` the reference's (e.g. the same backend at
+an older commit).
 
     python bench/env_step.py [--steps 300] [--paper-steps 40] [--rounds 2] [--reference DIR]
                              [--solver-options JSON] [--no-errors] [--crowd-model orca]
@@ -105,6 +107,8 @@ def main() -> None:
     parser.add_argument("--reference", default=None, help="a checkout to compare against, interleaved")
     parser.add_argument("--solver-options", default="{}", help="JSON options of this checkout's MPC solver")
     parser.add_argument("--solver", default="", help="this checkout's MPC solver backend (default: the controller's)")
+    parser.add_argument("--reference-solver", default="",
+                        help="the reference checkout's MPC solver backend (default: its controller's)")
     parser.add_argument("--controllers", default="mpc_ttd,mpc_ps")
     parser.add_argument("--crowd-model", default="blind", help="blind (default), orca or social_force")
     parser.add_argument("--presets", default="fine,paper")
@@ -124,7 +128,7 @@ def main() -> None:
         for controller, preset in configs:
             steps = args.steps if preset == "fine" else args.paper_steps
             for label, root, opts, solver in (("this", here, options, args.solver),
-                                              ("reference", args.reference, {}, "")):
+                                              ("reference", args.reference, {}, args.reference_solver)):
                 if root is None:
                     continue
                 r = run_in(root, args, controller, preset, steps, opts, solver)
@@ -133,7 +137,8 @@ def main() -> None:
                 acc["retries"] += r["retries"]
     errors = "no perception errors" if args.no_errors else "perception errors 0.15 m / 0.05 m/s"
     print(f"CrowdWalk-v0, zero action, {args.crowd_size} people ({args.crowd_model}), {errors}, {args.rounds} rounds"
-          + (f"; options {options}" if options else "") + (f"; solver {args.solver}" if args.solver else ""))
+          + (f"; options {options}" if options else "") + (f"; solver {args.solver}" if args.solver else "")
+          + (f"; reference solver {args.reference_solver}" if args.reference_solver else ""))
     head = f"{'controller':<8} {'preset':<6} {'checkout':<10} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>8} {'retries':>12}"
     if args.reference:
         head += f" {'speed-up':>9}"

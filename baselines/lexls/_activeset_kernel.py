@@ -58,6 +58,68 @@ def _rebuild(A: Array, W: NDArray[np.int64], k: int, Qr: Array, Rr: Array,
 
 
 @njit(cache=True)
+def _remove(Qr: Array, Rr: Array, W: NDArray[np.int64], k: int, j: int) -> int:
+    """Working row ``W[j]`` leaves: its column is deleted from ``C_W^T = Qr Rr`` and Givens
+    rotations restore ``Rr``'s triangle (applied to ``Qr``'s columns too), so ``Qr[:, k - 1]``
+    becomes the direction the null space gains. ``O(k (n + k))`` instead of a rebuild's
+    ``O(k^2 n)``. Returns the new count."""
+    n = Qr.shape[0]
+    for t in range(j, k - 1):
+        W[t] = W[t + 1]
+        for r in range(k):
+            Rr[r, t] = Rr[r, t + 1]
+    for r in range(k):
+        Rr[r, k - 1] = 0.0
+    for t in range(j, k - 1):  # zero the subdiagonal entry (t + 1, t)
+        a = Rr[t, t]
+        b = Rr[t + 1, t]
+        h = np.hypot(a, b)
+        if h == 0.0:
+            continue
+        c = a / h
+        s = b / h
+        for q in range(t, k - 1):
+            u = Rr[t, q]
+            v = Rr[t + 1, q]
+            Rr[t, q] = c * u + s * v
+            Rr[t + 1, q] = -s * u + c * v
+        Rr[t + 1, t] = 0.0
+        for r in range(n):
+            u = Qr[r, t]
+            v = Qr[r, t + 1]
+            Qr[r, t] = c * u + s * v
+            Qr[r, t + 1] = -s * u + c * v
+    return k - 1
+
+
+@njit(cache=True)
+def _grow(Z: Array, Qr: Array, k: int) -> Array:
+    """The null space ``Z`` plus the direction ``Qr[:, k]`` a removed row gave back, made
+    orthogonal (twice) to ``Z`` and to the working rows' basis ``Qr[:, :k]``."""
+    n, q = Z.shape
+    v = Qr[:, k].copy()
+    for _rep in range(2):
+        for j in range(q):
+            d = 0.0
+            for t in range(n):
+                d += Z[t, j] * v[t]
+            for t in range(n):
+                v[t] -= d * Z[t, j]
+        for j in range(k):
+            d = 0.0
+            for t in range(n):
+                d += Qr[t, j] * v[t]
+            for t in range(n):
+                v[t] -= d * Qr[t, j]
+    nv = np.sqrt(np.dot(v, v))
+    out = np.empty((n, q + 1))
+    out[:, :q] = Z
+    for t in range(n):
+        out[t, q] = v[t] / nv
+    return out
+
+
+@njit(cache=True)
 def _complement(Qr: Array, k: int, n: int) -> Array:
     """An orthonormal basis of the orthogonal complement of ``Qr[:, :k]`` (the working rows'
     null space), by a Householder QR of ``[Qr[:, :k], I]``."""
@@ -191,14 +253,16 @@ def _chol_solve(Lf: Array, b: Array) -> Array:
 @njit(cache=True)
 def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm: float,
                 gram_tol: float) -> Array:
-    """The minimum-norm ``u`` minimising ``||B u + r||^2 + sreg2 ||u + zx||^2``.
+    """A ``u`` minimising ``||B u + r||^2 + sreg2 ||u + zx||^2``.
 
     By Cholesky of the smaller Gram matrix when it is well conditioned (every pivot above
     ``gram_tol`` of the largest: the squared conditioning then costs at most ~1e-8 of ``u``, and
-    the next iteration corrects that), else by SVD with singular values below ``rcond * mnorm``
-    cut (relative to the model's norm, not to ``B``'s: where the model's rows lie in the
-    working rows' span, ``B`` is rounding noise, and a cut relative to it would invert that
-    noise)."""
+    the next iteration corrects that), else by QR with column pivoting (:func:`_qrcp_solve`),
+    its rank cut at ``rcond * mnorm`` (relative to the model's norm, not to ``B``'s: where the
+    model's rows lie in the working rows' span, ``B`` is rounding noise, and a cut relative to
+    it would invert that noise). Where ``B`` is rank deficient this is a basic minimiser, not
+    the minimum-norm one; with the last level's minimum-norm term (``sreg2 > 0``) the minimiser
+    is unique."""
     rows, q = B.shape
     if rows >= q or sreg2 > 0.0:  # normal equations in u
         G = B.T @ B
@@ -221,12 +285,90 @@ def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm
             rs[rows + i] = sr * zx[i]
         B = Bs
         r = rs
-    U, S, Vt = np.linalg.svd(B, full_matrices=False)
-    cut = rcond * mnorm
-    c = U.T @ r
-    for i in range(S.size):
-        c[i] = -c[i] / S[i] if S[i] > cut else 0.0
-    return Vt.T @ c
+    return _qrcp_solve(B, r, rcond * mnorm)
+
+
+@njit(cache=True)
+def _qrcp_solve(B: Array, r: Array, cut: float) -> Array:
+    """A minimiser ``u`` of ``||B u + r||^2`` by Householder QR with column pivoting, the rank
+    cut where the next pivot's column norm falls to ``cut``: the basic solution (the free
+    columns' entries zero), which never inverts the directions below the cut. Several times
+    cheaper than an SVD of the same matrix, and as rank-revealing for this use."""
+    m, q = B.shape
+    R = B.copy()
+    b = -r.copy()
+    perm = np.arange(q)
+    cn = np.zeros(q)
+    for j in range(q):
+        acc = 0.0
+        for i in range(m):
+            acc += R[i, j] * R[i, j]
+        cn[j] = acc
+    rank = 0
+    v = np.empty(m)
+    for j in range(min(m, q)):
+        best = j
+        for t in range(j + 1, q):
+            if cn[t] > cn[best]:
+                best = t
+        if best != j:
+            for i in range(m):
+                tmp = R[i, j]
+                R[i, j] = R[i, best]
+                R[i, best] = tmp
+            tmp2 = perm[j]
+            perm[j] = perm[best]
+            perm[best] = tmp2
+            tmp = cn[j]
+            cn[j] = cn[best]
+            cn[best] = tmp
+        nrm = 0.0
+        for i in range(j, m):
+            nrm += R[i, j] * R[i, j]
+        nrm = np.sqrt(nrm)
+        if not nrm > cut:
+            break
+        alpha = -nrm if R[j, j] >= 0.0 else nrm
+        vv = 0.0
+        for i in range(j, m):
+            v[i] = R[i, j]
+        v[j] -= alpha
+        for i in range(j, m):
+            vv += v[i] * v[i]
+        R[j, j] = alpha
+        for i in range(j + 1, m):
+            R[i, j] = 0.0
+        if vv > 0.0:
+            f = 2.0 / vv
+            for t in range(j + 1, q):
+                d = 0.0
+                for i in range(j, m):
+                    d += v[i] * R[i, t]
+                d *= f
+                for i in range(j, m):
+                    R[i, t] -= d * v[i]
+            d = 0.0
+            for i in range(j, m):
+                d += v[i] * b[i]
+            d *= f
+            for i in range(j, m):
+                b[i] -= d * v[i]
+        for t in range(j + 1, q):  # the remaining columns' norms below row j, recomputed
+            acc = 0.0
+            for i in range(j + 1, m):
+                acc += R[i, t] * R[i, t]
+            cn[t] = acc
+        rank = j + 1
+    ub = np.zeros(rank)
+    for i in range(rank - 1, -1, -1):
+        acc = b[i]
+        for t in range(i + 1, rank):
+            acc -= R[i, t] * ub[t]
+        ub[i] = acc / R[i, i]
+    u = np.zeros(q)
+    for i in range(rank):
+        u[perm[i]] = ub[i]
+    return u
 
 
 @njit(cache=True)
@@ -271,6 +413,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
     widened = 0
     Z = np.eye(n)
     zk = 0  # Z is the null space of the first zk working rows
+    updates = 0  # removals since Z was last computed from scratch
     for lev in range(L):
         s0 = starts[lev]
         s1 = starts[lev + 1]
@@ -467,10 +610,16 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             if worst < 0:
                 break
             inW[W[worst]] = False
-            for j in range(worst, k - 1):
-                W[j] = W[j + 1]
-            k = _rebuild(A, W, k - 1, Qr, Rr, rank_tol)
-            zk = -1
+            k = _remove(Qr, Rr, W, k, worst)
+            if zk == k + 1 and updates < 64:
+                Z = _grow(Z, Qr, k)
+                zk = k
+                updates += 1
+            else:  # both bases from scratch now and then: the updates' rounding does not
+                # accumulate
+                k = _rebuild(A, W, k, Qr, Rr, rank_tol)
+                zk = -1
+                updates = 0
             continue
         iters[lev] = it
         for q in range(n):
