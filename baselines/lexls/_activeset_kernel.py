@@ -264,16 +264,28 @@ def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm
     the minimum-norm one; with the last level's minimum-norm term (``sreg2 > 0``) the minimiser
     is unique."""
     rows, q = B.shape
+    u = np.zeros(0)
     if rows >= q or sreg2 > 0.0:  # normal equations in u
         G = B.T @ B
         for i in range(q):
             G[i, i] += sreg2
         if _chol(G, gram_tol):
-            return _chol_solve(G, -(B.T @ r) - sreg2 * zx)
+            u = _chol_solve(G, -(B.T @ r) - sreg2 * zx)
     else:  # fewer rows than unknowns: u = B^T y, (B B^T) y = -r (the minimum-norm solution)
         G = B @ B.T
         if _chol(G, gram_tol):
-            return B.T @ _chol_solve(G, -r)
+            u = B.T @ _chol_solve(G, -r)
+    if u.size == q:
+        # the squared conditioning can still spoil a factor whose pivots passed: a step that
+        # does not lower the model (u = 0 does not) is rounding, and the QR below decides
+        res = B @ u + r
+        f_u = np.dot(res, res)
+        f_0 = np.dot(r, r)
+        if sreg2 > 0.0:
+            f_u += sreg2 * np.dot(u + zx, u + zx)
+            f_0 += sreg2 * np.dot(zx, zx)
+        if f_u <= f_0:
+            return u
     if sreg2 > 0.0:  # the minimum-norm term as rows
         Bs = np.zeros((rows + q, q))
         Bs[:rows] = B
