@@ -155,6 +155,22 @@ def test_activeset_solves_every_problem_and_is_certified_on_every_fine_one(corpu
             assert all(c.ok for c in certify(problem, sol.x)), meta
 
 
+@pytest.mark.slow
+def test_activeset_method_alone_meets_every_feasible_first_level(corpus) -> None:
+    """Without the merged QP (``merged_first=False``) the active-set method itself meets every
+    first level that can be met (the merged QP says which: it is feasible exactly then), and
+    is certified on every `fine` problem. A model step spoiled by the Gram matrix's squared
+    conditioning once stopped it at cost 1.9e-4 on a `paper` MPC_PS first level of optimum 0."""
+    for problem, meta in corpus:
+        sol = solve(problem, backend="activeset", merged_first=False)
+        assert not sol.extras["merged"]
+        if meta["preset"] == "fine":
+            assert all(c.ok for c in certify(problem, sol.x)), meta
+        merged = solve(problem, backend="activeset")
+        if merged.extras["merged"]:
+            assert problem.levels[0].cost(sol.x) <= 1e-8, meta
+
+
 def test_activeset_warm_start_reaches_the_same_optimum(corpus) -> None:
     """Started from a perturbed answer (what the MPC's warm start is), the backend still reaches
     a certified optimum: the start changes the path, not the answer."""
