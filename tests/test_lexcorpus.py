@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 
 import numpy as np
 import pytest
 
-from baselines.lexls import LexError, solve
+from baselines.lexls import LexError, LexProblem, solve
 from baselines.lexls.check import certify
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "bench"))
@@ -191,3 +192,32 @@ def test_activeset_rejects_bad_options_by_name(corpus) -> None:
         solve(problem, backend="activeset", max_iter=0)
     with pytest.raises(ProblemError, match=r"rcond=-1.0 must be a finite number >= 0"):
         solve(problem, backend="activeset", rcond=-1.0)
+
+
+def _regressions() -> list[tuple[LexProblem, np.ndarray, dict]]:
+    """`paper` problems (with the MPC's warm start) on which the activeset kernel of 3fca448
+    reached its iteration cap: recorded from the full `paper` protocol, where that happened on
+    183 of 67 253 steps (the safety net then ran)."""
+    data = np.load(os.path.join(os.path.dirname(__file__), "data", "activeset_regressions.npz"))
+    out = []
+    i = 0
+    while f"A_{i}" in data:
+        meta = json.loads(str(data[f"meta_{i}"]))
+        problem = LexProblem.from_stacked(data[f"A_{i}"], data[f"lower_{i}"], data[f"upper_{i}"],
+                                          data[f"weights_{i}"], data[f"bp_{i}"], meta["levels"])
+        out.append((problem, data[f"x0_{i}"], meta))
+        i += 1
+    return out
+
+
+def test_activeset_solves_the_paper_steps_that_once_reached_its_iteration_cap() -> None:
+    """Two kernel defects, each seen on these problems: a blocking row dependent on the working
+    rows while the updated null space had drifted from their basis (the same tiny step to the
+    cap), and a Cholesky step through pivots below the rank cut (steps 1e11 long)."""
+    cases = _regressions()
+    assert len(cases) == 4
+    for problem, x0, meta in cases:
+        sol = solve(problem, backend="activeset", x0=x0)
+        assert np.all(np.isfinite(sol.x)) and not sol.extras["merged"], meta
+        # the first level at its optimum (nothing above it: the certificate's level 0 is exact)
+        assert certify(problem, sol.x)[0].ok, meta

@@ -209,9 +209,10 @@ def _add(Qr: Array, Rr: Array, W: NDArray[np.int64], k: int, inW: NDArray[np.boo
 
 
 @njit(cache=True)
-def _chol(G: Array, tol: float) -> bool:
+def _chol(G: Array, tol: float, floor: float) -> bool:
     """In-place Cholesky factor (lower) of the symmetric ``G``; False if a pivot falls below
-    ``tol`` times the largest diagonal entry (then the caller solves by SVD instead)."""
+    ``tol`` times the largest diagonal entry or below ``floor`` (then the caller solves by the
+    pivoted QR instead)."""
     q = G.shape[0]
     dmax = 0.0
     for i in range(q):
@@ -222,7 +223,7 @@ def _chol(G: Array, tol: float) -> bool:
         d = G[j, j]
         for t in range(j):
             d -= G[j, t] * G[j, t]
-        if not d > tol * dmax:
+        if not (d > tol * dmax and d > floor):
             return False
         d = np.sqrt(d)
         G[j, j] = d
@@ -265,15 +266,19 @@ def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm
     is unique."""
     rows, q = B.shape
     u = np.zeros(0)
+    # a pivot below the rank cut (squared: the Gram's) would invert directions the pivoted QR
+    # cuts: where the model's rows lie nearly in the working rows' span, B is small in absolute
+    # terms but well conditioned, and Cholesky alone gave steps 1e11 long (`paper` MPC_TTD)
+    floor = (rcond * mnorm) ** 2
     if rows >= q or sreg2 > 0.0:  # normal equations in u
         G = B.T @ B
         for i in range(q):
             G[i, i] += sreg2
-        if _chol(G, gram_tol):
+        if _chol(G, gram_tol, floor):
             u = _chol_solve(G, -(B.T @ r) - sreg2 * zx)
     else:  # fewer rows than unknowns: u = B^T y, (B B^T) y = -r (the minimum-norm solution)
         G = B @ B.T
-        if _chol(G, gram_tol):
+        if _chol(G, gram_tol, floor):
             u = B.T @ _chol_solve(G, -r)
     if u.size == q:
         # the squared conditioning can still spoil a factor whose pivots passed: a step that
@@ -426,6 +431,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
     Z = np.eye(n)
     zk = 0  # Z is the null space of the first zk working rows
     updates = 0  # removals since Z was last computed from scratch
+    zfresh = True  # Z is the complement of the working rows' basis, not updated since
     for lev in range(L):
         s0 = starts[lev]
         s1 = starts[lev + 1]
@@ -494,6 +500,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 if zk != k:
                     Z = _complement(Qr, k, n)
                     zk = k
+                    zfresh = True
                 if Z.shape[1] > 0:
                     u = _model_step(np.ascontiguousarray(M[:nv]) @ Z, r[:nv], sreg * sreg,
                                     Z.T @ x, rcond, np.sqrt(np.sum(M * M)), gram_tol)
@@ -549,6 +556,18 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     continue
                 if block >= 0 and alpha >= a_hi:
                     k, Z, zk = _add(Qr, Rr, W, k, inW, side, A, block, bside, rank_tol, Z, zk)
+                    if k == k_before and not zfresh:
+                        # the blocking row is dependent on the working rows, yet the step moves
+                        # it: the updated null space has drifted from their basis (nearly
+                        # dependent working rows amplify rounding), and the same tiny step would
+                        # repeat to the iteration cap (`paper`: 183 of 67 253 protocol steps).
+                        # Both bases from scratch, and the step again from the same point.
+                        k = _rebuild(A, W, k, Qr, Rr, rank_tol)
+                        zk = -1
+                        updates = 0
+                        continue
+                    if k != k_before:
+                        zfresh = False
                 xn = np.sqrt(np.dot(x, x))
                 if alpha * pn <= 1e-15 * (1.0 + xn) and k == k_before:
                     # no real move: satisfied rows at their bound that the step would violate
@@ -627,6 +646,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 Z = _grow(Z, Qr, k)
                 zk = k
                 updates += 1
+                zfresh = False
             else:  # both bases from scratch now and then: the updates' rounding does not
                 # accumulate
                 k = _rebuild(A, W, k, Qr, Rr, rank_tol)
@@ -638,6 +658,8 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             if not np.isfinite(x[q]):
                 return x, NONFINITE, lev, iters, widened
         # keep the level: bands at its optimum, equalities fixed, violated rows into W
+        if zk == k:
+            zfresh = False  # the rows added below update Z
         for i in range(s0, s1):
             ax = axl[i - s0]
             kept[i] = True
