@@ -31,9 +31,8 @@ def worker(backend: str, options: dict, repeat: int, corpus: str) -> dict:
     sys.path.insert(1, HERE)  # after the checkout (PYTHONPATH), for lexcorpus.load
     from lexcorpus import load
 
-    from baselines.lexls import solve
-
     import baselines
+    from baselines.lexls import solve
 
     print(f"baselines from {os.path.dirname(baselines.__file__)}", file=sys.stderr)
 

@@ -93,24 +93,27 @@ def _remove(Qr: Array, Rr: Array, W: NDArray[np.int64], k: int, j: int) -> int:
 
 
 @njit(cache=True)
+def _project_out(v: Array, B: Array, cols: int) -> None:
+    """``v`` less its components along ``B[:, :cols]`` (orthonormal columns), one column at a
+    time (modified Gram-Schmidt), in place."""
+    n = v.size
+    for j in range(cols):
+        d = 0.0
+        for t in range(n):
+            d += B[t, j] * v[t]
+        for t in range(n):
+            v[t] -= d * B[t, j]
+
+
+@njit(cache=True)
 def _grow(Z: Array, Qr: Array, k: int) -> Array:
     """The null space ``Z`` plus the direction ``Qr[:, k]`` a removed row gave back, made
     orthogonal (twice) to ``Z`` and to the working rows' basis ``Qr[:, :k]``."""
     n, q = Z.shape
     v = Qr[:, k].copy()
     for _rep in range(2):
-        for j in range(q):
-            d = 0.0
-            for t in range(n):
-                d += Z[t, j] * v[t]
-            for t in range(n):
-                v[t] -= d * Z[t, j]
-        for j in range(k):
-            d = 0.0
-            for t in range(n):
-                d += Qr[t, j] * v[t]
-            for t in range(n):
-                v[t] -= d * Qr[t, j]
+        _project_out(v, Z, q)
+        _project_out(v, Qr, k)
     nv = np.sqrt(np.dot(v, v))
     out = np.empty((n, q + 1))
     out[:, :q] = Z
