@@ -44,7 +44,7 @@ def build_train(parser: argparse.ArgumentParser) -> Callable[[argparse.Namespace
     parser.add_argument("--position-error", type=float, default=None, help="[m] (default 0)")
     parser.add_argument("--velocity-error", type=float, default=None, help="[m/s] (default 0)")
     parser.add_argument("--max-time", type=float, default=None, help="episode length [s] (default 20)")
-    parser.add_argument("--solver", default=None, help="the MPC's lexls backend in the training envs (default sequential; activeset runs fine MPC_TTD ~2.2x faster; recorded in the model's env_kwargs)")
+    parser.add_argument("--solver", default=None, help="the MPC's lexls backend in the training envs (default activeset; sequential reproduces runs made before 2026-12-17; recorded in the model's env_kwargs)")
     parser.add_argument("--reward-weights", type=_json_dict, default=None, help='env reward weights as JSON, e.g. \'{"collision": 50}\' (terms: progress, collision, ttd, action)')
     parser.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden layer sizes (default 64 64)")
     parser.add_argument("--algo-kwargs", type=_json_dict, default=None, help='SB3 algorithm arguments as JSON, e.g. \'{"n_steps": 256}\'')

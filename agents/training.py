@@ -363,6 +363,9 @@ def _run(
     conditions = condition_factories(controller, preset, cfg["grid"], env_kw)
     workers = [GridEnvFactory(controller, preset, training_grid.to_json(), seed, i, base_kw) for i in range(n_envs)]
 
+    from baselines.lexls.activeset_ import warm_up
+
+    warm_up()  # compile the MPC's default solver once here: the workers load numba's cache
     probe = conditions[0]()  # validates env_kwargs here, with the env's own messages
     try:
         layout = layout_of_env(env_kw)

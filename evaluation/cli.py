@@ -102,9 +102,9 @@ def _param_value(text: str) -> object:
 def _crowd_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--solver", default=None,
-        help="the MPC's lexls backend: sequential (default, exact), activeset (exact, compiled "
-             "by numba: faster on fine MPC_TTD; results/fine_activeset), daqp (the solver of the "
-             "results committed before 2026-12-16; reproduces and resumes them), or cascade",
+        help="the MPC's lexls backend: activeset (default: exact, compiled by numba), sequential "
+             "(exact, quadprog only: the default on 2026-12-16; reproduces and resumes the results "
+             "made with it), daqp (the solver of the results committed before 2026-12-16), or cascade",
     )
     parser.add_argument(
         "--crowd-model", default="blind",

@@ -304,6 +304,9 @@ def _local(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, 
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
+    from baselines.lexls.activeset_ import warm_up
+
+    warm_up()  # compile the MPC's default solver once here: the workers load numba's cache
     context = multiprocessing.get_context("spawn")
     queue = list(reversed(tasks))
     restarts = 0

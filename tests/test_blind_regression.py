@@ -16,7 +16,9 @@ from evaluation.settings import digest, episode_settings
 
 ROOT = Path(__file__).resolve().parent.parent
 FINE = ROOT / "results" / "fine_daqp" / "episodes.csv"  # made with DAQP, the solver of its time
-FINE_NEW = ROOT / "results" / "fine" / "episodes.csv"  # made with the exact sequential solver
+FINE_SEQ = ROOT / "results" / "fine_sequential" / "episodes.csv"  # made with the exact sequential solver
+FINE_NEW = ROOT / "results" / "fine" / "episodes.csv"  # made with the activeset solver (the default)
+SEQUENTIAL = {"controller_options": {"solver": "sequential"}}  # the default of 2026-12-16
 
 # Three of the shortest committed episodes (47-48 steps), both strategies, with perception errors.
 ROWS = [
@@ -51,11 +53,12 @@ def _assert_same(column: str, old: object, value: object) -> None:
             assert math.isclose(value, old, rel_tol=RTOL, abs_tol=ATOL), (column, old, value)  # type: ignore[arg-type]
     else:
         assert value == old, (column, old, value)
-def _rerun_with_default_settings(path: Path, policy: str, scenario: str) -> None:
-    """A committed row made with the default settings, re-run: the same digest and values."""
+def _rerun(path: Path, policy: str, scenario: str, env_kwargs: dict | None = None) -> None:
+    """A committed row made with ``env_kwargs`` (default: the default settings), re-run: the same
+    digest and values."""
     row, s = _committed_row(path, policy, scenario)
-    new = run_episode(policy, s, "fine")
-    assert row["settings"] == digest(episode_settings({"baseline": policy}, policy, {}, 0))
+    new = run_episode(policy, s, "fine", env_kwargs)
+    assert row["settings"] == digest(episode_settings({"baseline": policy}, policy, env_kwargs or {}, 0))
     for column, value in new.items():
         if column != "wall_time":
             _assert_same(column, row[column], value)
@@ -101,9 +104,12 @@ def test_blind_settings_digest_is_unchanged_and_reactive_models_enter_it():
     # recorded by `ttd-gym evaluate --max-time 6` on main before crowd models existed (1622b42)
     before = "752cafd31e167a37"
     for kwargs in ({}, {"crowd_model": "blind"}, {"crowd_model": "blind", "crowd_params": {}}):
-        # the default solver (sequential) is another setting: never the digest of DAQP's rows
+        # the default solver (activeset) is another setting: never the digest of DAQP's rows nor
+        # of the sequential backend's (the default of results/fine_sequential)
         new = episode_settings(identity, "mpc_ps", {"max_time": 6.0, **kwargs}, 0)
-        assert new["env_kwargs"]["solver"] == "sequential" and digest(new) != before
+        seq = episode_settings(identity, "mpc_ps", {"max_time": 6.0, "controller_options": {"solver": "sequential"}, **kwargs}, 0)
+        assert new["env_kwargs"]["solver"] == "activeset" and seq["env_kwargs"]["solver"] == "sequential"
+        assert len({digest(new), digest(seq), before}) == 3
     daqp = {"controller_options": {"solver": "daqp"}}
     for kwargs in ({}, {"crowd_model": "blind"}, {"crowd_model": "blind", "crowd_params": {}}):
         assert digest(episode_settings(identity, "mpc_ps", {"max_time": 6.0, **daqp, **kwargs}, 0)) == before
@@ -155,11 +161,20 @@ def test_cli_runs_a_reactive_crowd_and_reports_the_burden(tmp_path):
     assert "'crowd_model': 'social_force'" in report  # the environment arguments line
 
 
-@pytest.mark.skipif(not FINE_NEW.exists(), reason="results/fine is not in this checkout")
+@pytest.mark.skipif(not FINE_SEQ.exists(), reason="results/fine_sequential is not in this checkout")
 @pytest.mark.parametrize("policy, scenario", [r for r in ROWS if int(r[1].split("-k")[1][:4]) < 20])
 def test_committed_results_fine_rows_of_the_exact_solver_are_reproduced(policy, scenario):
-    """results/fine (the default solver): the same rows re-run with the default settings."""
-    _rerun_with_default_settings(FINE_NEW, policy, scenario)
+    """results/fine_sequential (the sequential solver, the default on 2026-12-16): the same rows
+    re-run with ``solver="sequential"``."""
+    _rerun(FINE_SEQ, policy, scenario, SEQUENTIAL)
+
+
+@pytest.mark.skipif(not FINE_NEW.exists(), reason="results/fine is not in this checkout")
+@pytest.mark.parametrize("policy, scenario", ROWS)
+def test_committed_results_fine_rows_of_the_default_solver_are_reproduced(policy, scenario):
+    """results/fine (the activeset solver, the default): the same rows re-run with the default
+    settings."""
+    _rerun(FINE_NEW, policy, scenario)
 
 
 STRATEGIES = ROOT / "results" / "strategies" / "episodes.csv"
@@ -174,8 +189,8 @@ STRATEGIES = ROOT / "results" / "strategies" / "episodes.csv"
 ])
 def test_committed_results_strategies_rows_are_reproduced(policy, scenario):
     """results/strategies (the strategies added to the paper's): short rows with perception
-    errors re-run with the default settings."""
-    _rerun_with_default_settings(STRATEGIES, policy, scenario)
+    errors re-run with the settings they were made with (the sequential solver)."""
+    _rerun(STRATEGIES, policy, scenario, SEQUENTIAL)
 
 
 HELDOUT = ROOT / "results" / "rl" / "heldout" / "episodes.csv"
@@ -189,10 +204,11 @@ HELDOUT = ROOT / "results" / "rl" / "heldout" / "episodes.csv"
 ])
 def test_committed_heldout_rows_of_the_learned_layers_are_reproduced(run, policy, scenario):
     """results/rl/heldout: a committed model's short rows with perception errors, re-run through
-    the model file, give the committed row (settings digest included)."""
+    the model file with the solver they were made with (sequential), give the committed row
+    (settings digest included)."""
     pytest.importorskip("stable_baselines3")
     row, s = _committed_row(HELDOUT, policy, scenario)
-    new = run_episode(str(ROOT / "results" / "rl" / run / "model.zip"), s, "fine")
+    new = run_episode(str(ROOT / "results" / "rl" / run / "model.zip"), s, "fine", SEQUENTIAL)
     assert new["policy"] == policy
     for column, value in new.items():
         if column != "wall_time":

@@ -14,8 +14,10 @@ backends give the same answer (to their accuracy):
     The reference: one QP per level (Kanoun et al. 2011) over ProxQP or any qpsolvers backend
     (see :mod:`baselines.lexls.cascade_`).
 ``"activeset"``
-    Opt-in: one primal active-set method carried across the levels, compiled by numba (see
-    :mod:`baselines.lexls.activeset_`; the first call compiles, later processes load a cache).
+    The MPC's default (``baselines.mpc``; ``solve`` itself defaults to ``"sequential"``): the
+    sequential backend's merged QP, then one primal active-set method carried across the levels,
+    compiled by numba (see :mod:`baselines.lexls.activeset_`; the first call compiles, later
+    processes load a cache).
 
 Uniqueness rule (both backends): level ``k`` minimises
 ``sum_i (w_i v_i)^2 + reg * N_k^2 * ||x||^2`` with ``N_k = max_i w_i ||a_i||`` and

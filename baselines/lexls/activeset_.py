@@ -75,7 +75,10 @@ def _compiled() -> Any:
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) the solver; returns the seconds it took."""
+    """Compile (or load from numba's cache) the solver; returns the seconds it took.
+
+    Worth calling in a parent process before it starts workers: on a fresh installation the
+    first call compiles (~35 s) and writes the cache, which the workers then only load."""
     t = time.perf_counter()
     kern = _compiled()
     A = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])

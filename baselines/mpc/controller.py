@@ -52,9 +52,11 @@ class MPCController:
     Beyond the end of the followed plan the robot stands, the CoP servoing the capture point onto
     itself.
 
-    ``solver`` is the lexls backend of every step: ``"sequential"`` (default: exact, see
-    ``docs/solver.md``) or ``"daqp"`` (the default before 2026-12-16: every committed result made
-    before then used it, and ``solver="daqp"`` reproduces them), or ``"cascade"``.
+    ``solver`` is the lexls backend of every step: ``"activeset"`` (default since 2026-12-17:
+    the sequential backend's merged QP, then a primal active-set method compiled by numba; see
+    ``docs/solver.md``), ``"sequential"`` (exact, all quadprog; the default from 2026-12-16 to
+    2026-12-17, and ``solver="sequential"`` reproduces the results made with it), ``"daqp"``
+    (the default before 2026-12-16; reproduces the results made before then) or ``"cascade"``.
     If the solver raises (e.g. a DAQP exit flag it does not document), the same problem is solved
     again with ``retry_solver`` (the reference cascade by default, with ``retry_options``:
     :data:`RETRY_OPTIONS` for the cascade) and ``extras["retried"]`` is set.
@@ -64,7 +66,7 @@ class MPCController:
         self,
         hierarchy: Hierarchy | Callable[[int], Hierarchy],
         *,
-        solver: str = "sequential",
+        solver: str = "activeset",
         solver_options: dict[str, Any] | None = None,
         retry_solver: str | None = "cascade",
         retry_options: dict[str, Any] | None = None,

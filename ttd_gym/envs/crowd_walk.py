@@ -155,8 +155,9 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
     * ``crowd_params``: dict of the crowd model's parameters (e.g. ``{"awareness": 0.5}``);
       unknown names raise with the known ones.
     * ``controller_options``: keyword arguments of the named controller's factory, e.g.
-      ``{"solver": "daqp"}`` for the MPC's solver backend (default ``"sequential"``; ``"daqp"``
-      reproduces results made before it was the default; see ``docs/solver.md``).
+      ``{"solver": "sequential"}`` for the MPC's solver backend (default ``"activeset"``;
+      ``"sequential"`` and ``"daqp"`` reproduce the results made while they were the default;
+      see ``docs/solver.md``).
 
     Every invalid argument raises :class:`~ttd_gym.errors.ConfigError` naming it.
 
@@ -177,8 +178,10 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
 
     * v0: initial version; ``crowd_model``/``crowd_params`` added (the default, ``"blind"``, keeps
       every episode bit for bit); ``info["solve_time"]`` moved to ``last_timing``;
-      ``controller_options`` added, and the MPC's default solver is now ``"sequential"`` (exact;
-      ``controller_options={"solver": "daqp"}`` gives the earlier episodes).
+      ``controller_options`` added, and the MPC's default solver became ``"sequential"`` (exact;
+      ``controller_options={"solver": "daqp"}`` gives the earlier episodes), then ``"activeset"``
+      (2026-12-17: the same first QP, then a compiled active-set method; ``{"solver":
+      "sequential"}`` gives the episodes of 2026-12-16).
     """
 
     metadata: dict[str, Any] = {"render_modes": list(_RENDER_MODES), "render_fps": 10}
