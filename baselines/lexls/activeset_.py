@@ -15,26 +15,31 @@ One level, from a feasible ``x`` and a working set ``W`` of kept rows held at a 
 1. Rows of level ``k`` are *violated* (below ``l`` or above ``u``: a quadratic term towards that
    bound) or *satisfied* (no term). The model ``m(x)`` of these terms majorises ``f_k`` on the
    violated side and equals it, with its gradient, at ``x``.
-2. The step ``p`` minimises the model over ``C_W p = 0`` (the minimum-norm least-squares solution
-   with the working rows projected out: ``p = lstsq(M P, -r)``, ``P`` the projector onto the null
-   space of ``W``'s rows, kept orthonormal by Gram-Schmidt).
+2. The step ``p`` minimises the model over ``C_W p = 0`` (the model's least squares in the null
+   space of the working rows: Cholesky of the smaller Gram matrix when its pivots are safe and
+   the step lowers the model, else a Householder QR with column pivoting, cut at ``rcond`` times
+   the model's norm).
 3. Ratio test: the step stops at the first kept row it would push out of its band (the row joins
-   ``W``) or at the first satisfied row of level ``k`` it would make violated (the row becomes a
-   term). Violated rows that the step satisfies do *not* stop it: the model only over-estimates
-   them, so ``f_k`` decreases at least as much as the model (majorisation); they are re-classified
-   after the step.
+   ``W``) or at the exact minimiser of ``f_k`` along the step (its derivative is piecewise linear:
+   a search over the breakpoints). Violated rows that the step satisfies do *not* stop it: the
+   model only over-estimates them, so ``f_k`` decreases at least as much as the model
+   (majorisation); they are re-classified after the step.
 4. When the step's predicted decrease vanishes, ``x`` is stationary on ``W``; the multipliers
    ``C_W^T nu = grad f_k`` decide: a kept inequality row whose multiplier has the wrong sign leaves
-   ``W``; if none, the level is at its optimum (KKT of the convex level).
+   ``W``; if none, the level is at its optimum (KKT of the convex level). Degenerate vertices get
+   Bland's rule, then distinct rounding-size widenings of the bands at their edge.
 
 The last level adds ``reg N^2 ||x||^2`` (``N`` its largest weighted row norm): among optima the
 minimum-norm ``x``, as the sequential backend does. A level's equality rows are held at their
 value from then on (permanently in ``W`` when independent of it), and its violated rows join ``W``
 at their band edge (a warm start for the next level; the multiplier test may drop them again).
 
-Linear algebra is dense and small (the MPC has 36 or 64 variables): the orthonormal basis of the
-working rows is updated by one Gram-Schmidt step per added row (re-orthogonalised) and rebuilt
-when a row leaves; the step is one SVD of the projected model (singular values below ``rcond`` times the model's norm cut).
+Linear algebra is dense and small (the MPC has 36 or 64 variables) and updated, not recomputed:
+the working rows' ``C_W^T = Q R`` grows by one re-orthogonalised Gram-Schmidt step per added row
+and loses a leaving row's column by Givens rotations; the null space loses one Householder
+reflection's direction per added row and gains the freed direction per removed one; both are
+rebuilt from scratch after 64 removals, or when a blocking row shows that they have drifted apart.
+``docs/solver.md`` has the details and the measurements.
 
 Compiled on first use (``cache=True``: the compiled code is kept on disk, so later processes only
 load it); :func:`warm_up` compiles it explicitly.
@@ -96,7 +101,7 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     cut, ``dual_tol`` the relative multiplier size that makes a working row leave, ``decrease_tol``
     the relative predicted decrease below which a point is stationary, ``max_iter`` the iteration
     cap per level, times (rows + variables), ``gram_tol`` the Cholesky pivot ratio below which
-    the model's step is solved by SVD, ``merged_first`` whether to try the sequential backend's
+    the model's step is solved by the pivoted QR, ``merged_first`` whether to try the sequential backend's
     merged QP first (every level but the last met at once: then that QP's point is the answer,
     the same bits as the sequential backend's; else the active-set method runs). ``x0`` is the
     active-set method's starting point (default 0).
