@@ -308,3 +308,41 @@ def test_clearance_matches_closest_approach() -> None:
     assert clearance(traj, Crowd.empty(), R, 0.0, 1.0) == math.inf
     with pytest.raises(ConfigError, match="dt"):
         clearance(traj, crowd, R, 0.0, 1.0, dt=0.0)
+
+
+# --- the compiled first-entry search -----------------------------------------------------------
+
+
+def _balls(traj: LIPMTrajectory, z: np.ndarray, t_ref: float, tol: float = DEFAULT_TOL):
+    from ttd_gym.geometry import _Balls
+
+    return _Balls(traj, z[:, :2].copy(), z[:, 2:4].copy(), z[:, 4].copy(), z[:, 5].copy(), t_ref, R, tol)
+
+
+@SETTINGS
+@given(x=states_st, u=controls_st, zs=st.lists(zone_st, min_size=1, max_size=8),
+       window=st.tuples(st.floats(0.0, 1.6), st.floats(0.0, 1.6)), t_ref=st.floats(-0.5, 0.5),
+       tol=st.sampled_from([DEFAULT_TOL, 1e-3, 0.05]))
+def test_compiled_search_is_the_numpy_search_bit_for_bit(x, u, zs, window, t_ref, tol) -> None:
+    """Random trajectories, balls, windows (zero-length ones included) and tolerances: the compiled
+    search returns exactly the NumPy reference's ``(t, j)`` (or None with it)."""
+    traj = random_trajectory(x, u, 0.1)
+    z = np.array(zs)
+    z[:, :2] *= 0.6  # closer balls: more entries, deeper refinements
+    a, b = sorted(window)
+    balls = _balls(traj, z, t_ref, tol)
+    assert balls.search(a, b) == balls.search_numpy(a, b)
+    assert balls.search(a, a) == balls.search_numpy(a, a)
+
+
+def test_compiled_search_edge_cases_match_the_numpy_search() -> None:
+    traj = constant_velocity([0.0, 0.0], [0.5, 0.0], 0.1, intervals=16)
+    z = np.array([[2.0, 0.0, -0.5, 0.0, 0.3, 0.0], [0.0, 0.0, 0.0, 0.0, 0.3, 0.0]])
+    for rows in (z[:1], z[1:], z, z[:0]):
+        balls = _balls(traj, rows, 0.0)
+        for a, b in ((0.0, 1.6), (0.7, 0.7), (1.6, 1.6), (0.0, 5e-324), (0.35, 0.35 + 1e-310)):
+            assert balls.search(a, b) == balls.search_numpy(a, b), (rows.shape, a, b)
+    # an entry at the window's start, an entry inside an interval, and none at all
+    assert _balls(traj, z[1:], 0.0).search(0.0, 1.6) == (0.0, 0)
+    assert _balls(traj, z[:1], 0.0).search(0.0, 1.6) is not None
+    assert _balls(traj, z[:0], 0.0).search(0.0, 1.6) is None

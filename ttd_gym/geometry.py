@@ -191,7 +191,24 @@ class _Balls:
         return _norm(positions[:, None, :] - centres) - self.robot_radius - radii
 
     def search(self, t_start: float, t_end: float) -> tuple[float, int] | None:
-        """First ``(t, j)`` in ``[t_start, t_end]`` with ``f_j(t) < 0``, or None."""
+        """First ``(t, j)`` in ``[t_start, t_end]`` with ``f_j(t) < 0``, or None.
+
+        Compiled (:mod:`ttd_gym._entry_kernel`): the arithmetic of :meth:`search_numpy`, bit for
+        bit."""
+        if self.centres.shape[0] == 0:
+            return None
+        from ttd_gym import _entry_kernel
+
+        c = np.ascontiguousarray
+        found, t, j = _entry_kernel.search(
+            c(self.states), c(self.u), c(self.times), self.omega, self.omega**2, c(self.centres),
+            c(self.velocities), c(self.radii), c(self.growth), float(self.t_ref), float(self.robot_radius),
+            float(self.tol), float(t_start), float(t_end), _SPLIT,
+        )
+        return (float(t), int(j)) if found else None
+
+    def search_numpy(self, t_start: float, t_end: float) -> tuple[float, int] | None:
+        """:meth:`search` in NumPy (the reference the compiled search is checked against)."""
         if self.centres.shape[0] == 0:
             return None
         times = self.times
