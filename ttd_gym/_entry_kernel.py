@@ -197,3 +197,24 @@ def search(states, u, times, omega, omega2, centres, velocities, radii, growth, 
     return _scan(ta, tb, np.ascontiguousarray(norms[:, :m]), np.ascontiguousarray(norms[:, m:]), fa, fb, ks,
                  people, states, u, times, omega, omega2, centres, velocities, radii, growth, rate, t_ref,
                  robot_radius, tol, split, steps)
+
+
+def frozen(x: np.ndarray) -> np.ndarray:
+    """``x`` as a C-contiguous float64 array that is read-only (a view when it already is one).
+
+    Every array argument of :func:`search` goes through this, so the kernel has one signature
+    (numba compiles one specialisation per combination of writeable flags)."""
+    v = np.ascontiguousarray(x, dtype=np.float64).view()
+    v.flags.writeable = False
+    return v
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the search; returns the seconds it took."""
+    import time
+
+    t = time.perf_counter()
+    f = frozen
+    search(f(np.zeros((1, 3, 2))), f(np.zeros((1, 2))), f(np.array([0.0, 0.1])), 3.0, 9.0, f(np.array([[1.0, 0.0]])),
+           f(np.zeros((1, 2))), f(np.array([0.3])), f(np.zeros(1)), 0.0, 0.3, 1e-6, 0.0, 0.1, 8)
+    return time.perf_counter() - t

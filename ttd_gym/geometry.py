@@ -199,7 +199,7 @@ class _Balls:
             return None
         from ttd_gym import _entry_kernel
 
-        c = np.ascontiguousarray
+        c = _entry_kernel.frozen
         found, t, j = _entry_kernel.search(
             c(self.states), c(self.u), c(self.times), self.omega, self.omega**2, c(self.centres),
             c(self.velocities), c(self.radii), c(self.growth), float(self.t_ref), float(self.robot_radius),
