@@ -49,11 +49,17 @@ def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bo
         ctrl = policy(solver_options=solver_options, **({"solver": solver} if solver else {}))
     else:
         ctrl = controller
-    if solver == "activeset":  # numba: compile or load the cached kernel outside the timing
-        from baselines.lexls.activeset_ import warm_up
+    # numba: compile or load the cached kernels outside the timing (whichever this checkout has:
+    # the activeset solver, the MPC's default since 2026-12-17, and the env's first-entry search)
+    import importlib
 
-        print(f"activeset kernel ready in {warm_up():.2f} s (compile on the first run, then a cache "
-              f"load; not in the step times)", file=sys.stderr)
+    for name in ("baselines.lexls.activeset_", "ttd_gym._entry_kernel"):
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            continue
+        print(f"{name} kernel ready in {module.warm_up():.2f} s (compile on the first run, then a "
+              f"cache load; not in the step times)", file=sys.stderr)
     env = gym.make("ttd_gym/CrowdWalk-v0", controller=ctrl, preset=preset, crowd_size=crowd_size, **kwargs)
     action = np.zeros(2, np.float32)
     env.reset(seed=seed)

@@ -1,6 +1,8 @@
 """Time per MPC step (problem building + solve) for both strategies, both presets, 0/8/16 people.
 
-Run: ``python bench/mpc_step.py [--steps 200] [--solver sequential|daqp]``. Each case walks the robot in
+Run: ``python bench/mpc_step.py [--steps 200] [--solver activeset|sequential|daqp]`` (default: the
+MPC's default, ``activeset``; its kernel and the Time to Danger search are compiled or loaded
+before any timing). Each case walks the robot in
 closed loop (plant + controller) for ``--steps`` steps with the given number of people kept inside
 the field of view (a ring of people walking with the robot, so that the count stays constant), and
 prints the median and 95th percentile of the controller's step time, and the share that is the
@@ -56,8 +58,13 @@ def run(factory, preset_name: str, people: int, steps: int, solver: str) -> tupl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100)
-    parser.add_argument("--solver", default="sequential")
+    parser.add_argument("--solver", default="activeset")
     args = parser.parse_args()
+    from baselines.lexls.activeset_ import warm_up
+    from ttd_gym._entry_kernel import warm_up as warm_up_search
+
+    warm_up()
+    warm_up_search()
     print(f"{'strategy':9} {'preset':6} {'people':>6} {'median ms':>10} {'p95 ms':>8} {'steps':>6}")
     for factory in (mpc_ps, mpc_ttd):
         for preset_name in ("fine", "paper"):
