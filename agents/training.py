@@ -364,10 +364,10 @@ def _run(
     workers = [GridEnvFactory(controller, preset, training_grid.to_json(), seed, i, base_kw) for i in range(n_envs)]
 
     from baselines.lexls.activeset_ import warm_up
-    from ttd_gym._entry_kernel import warm_up as warm_up_search
+    from ttd_gym.geometry import warm_up as warm_up_geometry
 
-    warm_up()  # compile the MPC's default solver and the env's search once here: the workers
-    warm_up_search()  # load numba's cache
+    warm_up()  # compile the MPC's default solver and the env's geometry once here: the workers
+    warm_up_geometry()  # load numba's cache
     probe = conditions[0]()  # validates env_kwargs here, with the env's own messages
     try:
         layout = layout_of_env(env_kw)

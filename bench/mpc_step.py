@@ -61,10 +61,10 @@ def main() -> None:
     parser.add_argument("--solver", default="activeset")
     args = parser.parse_args()
     from baselines.lexls.activeset_ import warm_up
-    from ttd_gym._entry_kernel import warm_up as warm_up_search
+    from ttd_gym.geometry import warm_up as warm_up_geometry
 
     warm_up()
-    warm_up_search()
+    warm_up_geometry()
     print(f"{'strategy':9} {'preset':6} {'people':>6} {'median ms':>10} {'p95 ms':>8} {'steps':>6}")
     for factory in (mpc_ps, mpc_ttd):
         for preset_name in ("fine", "paper"):

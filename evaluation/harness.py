@@ -305,10 +305,10 @@ def _local(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, 
     from concurrent.futures.process import BrokenProcessPool
 
     from baselines.lexls.activeset_ import warm_up
-    from ttd_gym._entry_kernel import warm_up as warm_up_search
+    from ttd_gym.geometry import warm_up as warm_up_geometry
 
-    warm_up()  # compile the MPC's default solver and the env's search once here: the workers
-    warm_up_search()  # load numba's cache
+    warm_up()  # compile the MPC's default solver and the env's geometry once here: the workers
+    warm_up_geometry()  # load numba's cache
     context = multiprocessing.get_context("spawn")
     queue = list(reversed(tasks))
     restarts = 0

@@ -272,3 +272,26 @@ def test_a_window_ending_at_a_discontinuity() -> None:
     traj = LIPMTrajectory(np.array([0.0, 0.5, 1.0]), states, np.zeros((2, 2)), OMEGA)
     crowd = Crowd.from_people([[-1.0, 1.0]], [[2.0, 0.0]], radius=R_PERSON)
     assert clearance(traj, crowd, R, 0.0, 0.5) == pytest.approx(1.0 - R - R_PERSON, abs=DEFAULT_CLEARANCE_TOL)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_compiled_screen_gives_the_numpy_clearance_bit_for_bit(seed: int) -> None:
+    """Random multi-interval trajectories, multi-piece people (kinks, boundaries inside brackets,
+    windows ending on a boundary), sample steps and tolerances: ``_min_distance`` (compiled
+    sampling and screen, Python refinement) returns exactly the NumPy reference's value."""
+    from ttd_gym.geometry import _LinearPieces, _min_distance, _min_distance_numpy, _sample_times
+
+    rng = np.random.default_rng(1000 + seed)
+    period = float(rng.choice([0.1, 0.25, 1.0]))
+    traj = random_trajectory(rng, int(rng.integers(1, 5)), period, t0=float(rng.uniform(0.0, 20.0)))
+    motion = random_motion(rng, traj.start, traj.end, int(rng.integers(1, 9)), int(rng.integers(1, 6)),
+                           traj.position(np.array(traj.start)))
+    pieces = _LinearPieces(motion.times, motion.t_ref, motion.origins, motion.velocities)
+    for dt in (0.01, 0.03, period):
+        t = _sample_times(motion.start, motion.end, dt)
+        if motion.pieces > 1:
+            t = np.union1d(t, motion.times[1:-1])
+        for tol in (None, DEFAULT_CLEARANCE_TOL, 1e-4):
+            assert _min_distance(traj, pieces, t, tol) == _min_distance_numpy(traj, pieces, t, tol)
+    one = np.array([traj.start, traj.start])  # a zero-length window
+    assert _min_distance(traj, pieces, one, DEFAULT_CLEARANCE_TOL) == _min_distance_numpy(traj, pieces, one, DEFAULT_CLEARANCE_TOL)

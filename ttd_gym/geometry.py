@@ -62,6 +62,7 @@ __all__ = [
     "clearance",
     "DEFAULT_TOL",
     "DEFAULT_CLEARANCE_TOL",
+    "warm_up",
 ]
 
 DEFAULT_TOL = 1e-6  # [s] length below which an uncertain piece is no longer split
@@ -284,6 +285,16 @@ class _Balls:
             if hit is not None:
                 return hit
         return None
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the compiled parts of this module, the first-entry
+    search and the clearance screen; returns the seconds it took. On a fresh installation the first
+    call compiles them (seconds); a parent process that calls it before starting workers saves each
+    worker the compile."""
+    from ttd_gym import _clearance_kernel, _entry_kernel
+
+    return _entry_kernel.warm_up() + _clearance_kernel.warm_up()
 
 
 def _check_trajectory(name: str, trajectory: object) -> LIPMTrajectory:
@@ -623,7 +634,33 @@ def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarr
     the root of ``g'``, found by safeguarded Newton; otherwise the bracket is split and its pieces
     are examined again (down to ``_MIN_BRACKET``, where the bound leaves at most
     ``M _MIN_BRACKET^2 / 8`` unresolved).
+
+    The samples, the brackets' end values and the screen are compiled
+    (:mod:`ttd_gym._clearance_kernel`, the arithmetic of :func:`_min_distance_numpy` bit for bit);
+    the refinement of the screened pairs runs in Python floats.
     """
+    from ttd_gym import _clearance_kernel
+
+    f = _clearance_kernel.frozen
+    omega = float(trajectory.omega)
+    best, stop, ta, tb, k, p, pairs_i, pairs_j, pairs_screen = _clearance_kernel.screen(
+        f(trajectory.states), f(trajectory.cop_velocities), f(trajectory.times), omega, omega**2, f(people.times),
+        f(people.t_ref), f(people.origins), f(people.velocities), f(t), -1.0 if tol is None else float(tol),
+    )
+    if stop:
+        return float(best)
+    best = float(best)
+    for n in range(pairs_i.shape[0]):
+        if pairs_screen[n] >= best - tol:
+            continue
+        bracket = int(pairs_i[n])
+        gap = _PairGap(trajectory, people, int(k[bracket]), int(p[bracket]), int(pairs_j[n]))
+        best = _refine(gap, float(ta[bracket]), float(tb[bracket]), best, tol)
+    return best
+
+
+def _min_distance_numpy(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarray, tol: float | None) -> float:
+    """:func:`_min_distance` in NumPy (the reference its compiled screen is checked against)."""
     c_states = trajectory.state(t)
     diff = people.positions_at(t) - c_states[:, None, 0, :]
     distance = np.linalg.norm(diff, axis=2)
