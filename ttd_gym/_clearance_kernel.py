@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ttd_gym._entry_kernel import frozen  # read-only views: one kernel signature
+
 
 @njit(cache=True)
 def _com(states, u, times, omega, omega2, t, out):
@@ -176,14 +178,6 @@ def screen(states, u, times, omega, omega2, p_times, t_ref, origins, velocities,
                 c += 1
     order = np.argsort(ps, kind="mergesort")  # stable: the most promising first, ties in row order
     return best, False, ta, tb, k, p, pi[order], pj[order], ps[order]
-
-
-def frozen(x: np.ndarray) -> np.ndarray:
-    """``x`` as a read-only C-contiguous float64 array (one kernel signature, as in
-    :func:`ttd_gym._entry_kernel.frozen`)."""
-    v = np.ascontiguousarray(x, dtype=np.float64).view()
-    v.flags.writeable = False
-    return v
 
 
 def warm_up() -> float:
