@@ -32,6 +32,13 @@ vectorised Lipschitz screen, pair by pair in plain floats); a remaining pair who
 certified positive has its minimum at an end or at the root of ``g'`` (safeguarded Newton); one
 whose curvature is undecided is split 8 ways and examined again. The value is attained (a distance
 at some instant) and never above the sampled minimum (``tol=None``).
+
+Both are compiled by numba where NumPy's per-call overhead dominated: the first-entry search
+(:mod:`ttd_gym._entry_kernel`) and the clearance's sampling and screen
+(:mod:`ttd_gym._clearance_kernel`), each the NumPy arithmetic operation for operation, so the
+answers are bit-identical to the NumPy versions kept as references (``_Balls.search_numpy``,
+``_min_distance_numpy``; the tests compare them). :func:`warm_up` compiles them (or loads numba's
+cache).
 """
 
 from __future__ import annotations
