@@ -63,6 +63,19 @@ def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bo
     env = gym.make("ttd_gym/CrowdWalk-v0", controller=ctrl, preset=preset, crowd_size=crowd_size, **kwargs)
     action = np.zeros(2, np.float32)
     env.reset(seed=seed)
+    # the MPC step (problem building + solve) of every env step, timed around the controller's own
+    # step method (bench/mpc_step.py reports these)
+    mpc_times: list[float] = []
+    controller = env.unwrapped.controller
+    plain_step = controller.step
+
+    def timed_step(*a, **k):  # type: ignore[no-untyped-def]
+        t0 = time.perf_counter()
+        out = plain_step(*a, **k)
+        mpc_times.append(time.perf_counter() - t0)
+        return out
+
+    controller.step = timed_step
     times = []
     retries = 0
     while len(times) < steps:
@@ -76,7 +89,8 @@ def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bo
             seed += 1
             env.reset(seed=seed)
     env.close()
-    return {"times": times, "retries": retries, "root": os.path.dirname(os.path.dirname(ttd_gym.__file__))}
+    return {"times": times, "mpc": mpc_times, "retries": retries,
+            "root": os.path.dirname(os.path.dirname(ttd_gym.__file__))}
 
 
 def run_in(root: str, args: argparse.Namespace, controller: str, preset: str, steps: int,
@@ -102,7 +116,8 @@ def summary(times: list[float], retries: int) -> tuple[float, float, float, int]
     return len(t) / t.sum(), 1e3 * float(np.median(t)), 1e3 * float(np.percentile(t, 99)), retries
 
 
-def main() -> None:
+def main(measure: str = "env") -> None:
+    """``measure``: ``"env"`` (one ``env.step``) or ``"mpc"`` (the controller's step within it)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300, help="steps per configuration and round (fine)")
     parser.add_argument("--paper-steps", type=int, default=40, help="steps per configuration and round (paper)")
@@ -139,10 +154,11 @@ def main() -> None:
                     continue
                 r = run_in(root, args, controller, preset, steps, opts, solver)
                 acc = results.setdefault((controller, preset, label), {"times": [], "retries": 0})
-                acc["times"] += r["times"]
+                acc["times"] += r["times"] if measure == "env" else r["mpc"]
                 acc["retries"] += r["retries"]
     errors = "no perception errors" if args.no_errors else "perception errors 0.15 m / 0.05 m/s"
-    print(f"CrowdWalk-v0, zero action, {args.crowd_size} people ({args.crowd_model}), {errors}, {args.rounds} rounds"
+    what = "env.step" if measure == "env" else "MPC step (build + solve) inside env.step; steps/s = 1 / its mean"
+    print(f"{what}: CrowdWalk-v0, zero action, {args.crowd_size} people ({args.crowd_model}), {errors}, {args.rounds} rounds"
           + (f"; options {options}" if options else "") + (f"; solver {args.solver}" if args.solver else "")
           + (f"; reference solver {args.reference_solver}" if args.reference_solver else ""))
     head = f"{'controller':<8} {'preset':<6} {'checkout':<10} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>8} {'retries':>12}"
