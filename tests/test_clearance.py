@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from numerics import numpy_rounds_like_libm
 
 from ttd_gym.config import RobotConfig
 from ttd_gym.crowd import Crowd
@@ -274,6 +275,7 @@ def test_a_window_ending_at_a_discontinuity() -> None:
     assert clearance(traj, crowd, R, 0.0, 0.5) == pytest.approx(1.0 - R - R_PERSON, abs=DEFAULT_CLEARANCE_TOL)
 
 
+@pytest.mark.skipif(not numpy_rounds_like_libm(), reason="NumPy's cosh/sinh/hypot here are not the C library's")
 @pytest.mark.parametrize("seed", range(40))
 def test_compiled_screen_gives_the_numpy_clearance_bit_for_bit(seed: int) -> None:
     """Random multi-interval trajectories, multi-piece people (kinks, boundaries inside brackets,

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from numerics import numpy_rounds_like_libm
 
 from ttd_gym.config import RobotConfig
 from ttd_gym.crowd import Crowd
@@ -312,6 +313,8 @@ def test_clearance_matches_closest_approach() -> None:
 
 # --- the compiled first-entry search -----------------------------------------------------------
 
+LIBM = pytest.mark.skipif(not numpy_rounds_like_libm(), reason="NumPy's cosh/sinh/hypot here are not the C library's")
+
 
 def _balls(traj: LIPMTrajectory, z: np.ndarray, t_ref: float, tol: float = DEFAULT_TOL):
     from ttd_gym.geometry import _Balls
@@ -319,6 +322,7 @@ def _balls(traj: LIPMTrajectory, z: np.ndarray, t_ref: float, tol: float = DEFAU
     return _Balls(traj, z[:, :2].copy(), z[:, 2:4].copy(), z[:, 4].copy(), z[:, 5].copy(), t_ref, R, tol)
 
 
+@LIBM
 @SETTINGS
 @given(x=states_st, u=controls_st, zs=st.lists(zone_st, min_size=1, max_size=8),
        window=st.tuples(st.floats(0.0, 1.6), st.floats(0.0, 1.6)), t_ref=st.floats(-0.5, 0.5),
@@ -335,6 +339,7 @@ def test_compiled_search_is_the_numpy_search_bit_for_bit(x, u, zs, window, t_ref
     assert balls.search(a, a) == balls.search_numpy(a, a)
 
 
+@LIBM
 def test_compiled_search_edge_cases_match_the_numpy_search() -> None:
     traj = constant_velocity([0.0, 0.0], [0.5, 0.0], 0.1, intervals=16)
     z = np.array([[2.0, 0.0, -0.5, 0.0, 0.3, 0.0], [0.0, 0.0, 0.0, 0.0, 0.3, 0.0]])
