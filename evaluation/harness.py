@@ -307,8 +307,11 @@ def _local(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, 
     from baselines.lexls.activeset_ import warm_up
     from ttd_gym.geometry import warm_up as warm_up_geometry
 
-    warm_up()  # compile the MPC's default solver and the env's geometry once here: the workers
-    warm_up_geometry()  # load numba's cache
+    # compile the MPC's default solver and the env's geometry once here: the workers load numba's cache
+    seconds = warm_up() + warm_up_geometry()
+    if seconds > 3.0:
+        print(f"ttd-gym: compiled the solver and geometry kernels in {seconds:.0f} s (the first run "
+              "of an installation; later runs load numba's cache)", file=sys.stderr)
     context = multiprocessing.get_context("spawn")
     queue = list(reversed(tasks))
     restarts = 0
