@@ -363,11 +363,9 @@ def _run(
     conditions = condition_factories(controller, preset, cfg["grid"], env_kw)
     workers = [GridEnvFactory(controller, preset, training_grid.to_json(), seed, i, base_kw) for i in range(n_envs)]
 
-    from baselines.lexls.activeset_ import warm_up
-    from ttd_gym.geometry import warm_up as warm_up_geometry
+    from baselines import warm_up
 
-    warm_up()  # compile the MPC's default solver and the env's geometry once here: the workers
-    warm_up_geometry()  # load numba's cache
+    warm_up()  # the workers load numba's cache
     probe = conditions[0]()  # validates env_kwargs here, with the env's own messages
     try:
         layout = layout_of_env(env_kw)

@@ -304,11 +304,9 @@ def _local(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, 
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    from baselines.lexls.activeset_ import warm_up
-    from ttd_gym.geometry import warm_up as warm_up_geometry
+    from baselines import warm_up
 
-    # compile the MPC's default solver and the env's geometry once here: the workers load numba's cache
-    seconds = warm_up() + warm_up_geometry()
+    seconds = warm_up()  # the workers load numba's cache
     if seconds > 3.0:
         print(f"ttd-gym: compiled the solver and geometry kernels in {seconds:.0f} s (the first run "
               "of an installation; later runs load numba's cache)", file=sys.stderr)
