@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines.lexls import (BackendNotFound, Level, LexError, LexProblem, ProblemError,
-                             SolverError, backends, solve)
+from baselines.lexls import (
+    BackendNotFound,
+    Level,
+    LexError,
+    LexProblem,
+    ProblemError,
+    SolverError,
+    backends,
+    solve,
+)
 from baselines.lexls.check import level_optimum
 from baselines.lexls.generate import mpc_like
 from ttd_gym.errors import TTDGymError

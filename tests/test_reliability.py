@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_evaluation_harness import POLICIES, fake_runner, small_grid
 
 from evaluation.cli import main
 from evaluation.errors import CorruptResultsError, RunLockedError, StorageError
 from evaluation.harness import EpisodeError, evaluate, write_run_json
 from evaluation.lock import DirectoryLock
-from evaluation.results import ResultStore, drop_bad_lines, format_row, load_results
-from test_evaluation_harness import POLICIES, fake_runner, small_grid
+from evaluation.results import ResultStore, format_row, load_results
 from ttd_gym.errors import ConfigError
 
 HERE = Path(__file__).resolve().parent

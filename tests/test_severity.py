@@ -8,7 +8,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from evaluation.severity import CHEST, BodyRegion, impact_energy, permissible_speed, reduced_mass, severity_table
+from evaluation.severity import (
+    CHEST,
+    BodyRegion,
+    impact_energy,
+    permissible_speed,
+    reduced_mass,
+    severity_table,
+)
 from ttd_gym.errors import ConfigError
 
 
