@@ -52,6 +52,7 @@ from agents.policy import (
 )
 from agents.seeds import TRAINING_SPAWN_KEY, VALIDATION_SPAWN_KEY
 from ttd_gym.errors import ConfigError
+from ttd_gym.threads import single_threaded_children
 from ttd_gym.validation import check_choice, check_int, check_positive
 
 __all__ = ["MONITOR_KEYWORDS", "TrainedPolicy", "resume", "train"]
@@ -417,7 +418,10 @@ def _run(
         set_random_seed(seed)
         vec_cls = DummyVecEnv if n_envs == 1 else SubprocVecEnv
         vec_kwargs = {} if n_envs == 1 else {"start_method": "spawn"}
-        vec_env = VecMonitor(vec_cls(list(workers), **vec_kwargs), info_keywords=MONITOR_KEYWORDS)
+        # the workers use the cores: single-threaded BLAS in each (the same bits, faster; the
+        # main process's own libraries, which run the policy and validation, are unaffected)
+        with single_threaded_children():
+            vec_env = VecMonitor(vec_cls(list(workers), **vec_kwargs), info_keywords=MONITOR_KEYWORDS)
         monitor = vec_env.results_writer = _monitor_writer(out / "monitor.csv", state.get("monitor_rows") if resume_from else None)
         if resume_from is None:
             model = cls(POLICIES[algo], vec_env, seed=seed, device="cpu", policy_kwargs=cfg["policy_kwargs"] or None, verbose=verbose, **cfg["algo_kwargs"])

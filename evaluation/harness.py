@@ -52,6 +52,7 @@ from evaluation.results import SCHEMA, ResultStore, key_of, load_results, rows_t
 from evaluation.scenarios import Scenario
 from evaluation.settings import digest, episode_settings, policy_identity, standard_json
 from ttd_gym.errors import ConfigError
+from ttd_gym.threads import single_threaded_children
 from ttd_gym.validation import check_choice, check_int
 
 __all__ = ["AFTER_CONTACT", "EXECUTORS", "EpisodeError", "Task", "evaluate", "policy_labels", "write_run_json"]
@@ -62,17 +63,6 @@ AFTER_CONTACT: tuple[str, ...] = ("stop", "continue")
 
 #: ``runner(policy_spec, scenario, preset, env_kwargs, *, controller, name) -> row``
 Runner = Callable[..., dict]
-
-# Environment variables that keep each worker's numerical libraries single-threaded: the pool
-# already uses every core, and nested BLAS threads only compete with it.
-_SINGLE_THREAD = {
-    "OMP_NUM_THREADS": "1",
-    "OPENBLAS_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-    "VECLIB_MAXIMUM_THREADS": "1",
-    "NUMEXPR_NUM_THREADS": "1",
-}
-
 
 class EpisodeError(EvaluationError, RuntimeError):
     """One or more episodes raised; the others' rows were saved and a rerun retries the failed."""
@@ -265,21 +255,6 @@ def _serial(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any,
             stop.running = 0
 
 
-@contextlib.contextmanager
-def _single_threaded_children() -> Iterator[None]:
-    saved = {k: os.environ.get(k) for k in _SINGLE_THREAD}
-    for k, v in _SINGLE_THREAD.items():
-        os.environ.setdefault(k, v)
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def _ignore_sigint() -> None:
     """Worker initializer: Ctrl-C is the main process's to handle (it stops the run cleanly)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -313,7 +288,7 @@ def _local(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, 
     context = multiprocessing.get_context("spawn")
     queue = list(reversed(tasks))
     restarts = 0
-    with _single_threaded_children():
+    with single_threaded_children():
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_ignore_sigint)
         running: dict[Any, Task] = {}
         clean = False
