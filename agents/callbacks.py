@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -16,20 +16,22 @@ from stable_baselines3.common.callbacks import BaseCallback
 from agents.envs import EnvFactory
 from agents.seeds import validation_seeds
 
-__all__ = ["VALIDATION_COLUMNS", "EpisodeStats", "RunCheckpoint", "ValidationCallback", "WallTimeLimit", "TqdmProgress", "run_validation"]
+__all__ = ["VALIDATION_COLUMNS", "EpisodeStats", "RunCheckpoint", "ValidationCallback", "WallTimeLimit", "TqdmProgress", "run_validation",
+           "validation_episodes"]
 
 VALIDATION_COLUMNS = ("timesteps", "mean_reward", "std_reward", "collision_rate", "mean_distance", "mean_length")
 
 
-def run_validation(model: Any, factory: EnvFactory | Sequence[EnvFactory], seeds: list[int]) -> dict[str, float]:
-    """Run ``model`` deterministically on one episode per validation seed; summary statistics.
+def validation_episodes(model: Any, factory: EnvFactory | Sequence[EnvFactory],
+                        seeds: list[int]) -> Iterator[tuple[int, float, int, dict[str, Any]]]:
+    """Run ``model`` deterministically on one episode per validation seed; for each, in order,
+    ``(condition index, total reward, steps, the last step's info)``.
 
     ``factory`` is one env factory, or one per crowd condition: seed ``i`` then runs on condition
     ``i % len(factory)``. The model's recurrent state (RecurrentPPO) is carried through an episode.
     """
     factories = [factory] if isinstance(factory, EnvFactory) else list(factory)
     envs: dict[int, Any] = {}
-    rewards, collisions, distances, lengths = [], [], [], []
     try:
         for i, seed in enumerate(seeds):
             k = i % len(factories)
@@ -47,13 +49,21 @@ def run_validation(model: Any, factory: EnvFactory | Sequence[EnvFactory], seeds
                 steps += 1
                 if terminated or truncated:
                     break
-            rewards.append(total)
-            collisions.append(float(bool(info["collision"])))
-            distances.append(float(info["com"][0]))
-            lengths.append(steps)
+            yield k, total, steps, info
     finally:
         for env in envs.values():
             env.close()
+
+
+def run_validation(model: Any, factory: EnvFactory | Sequence[EnvFactory], seeds: list[int]) -> dict[str, float]:
+    """Run ``model`` deterministically on one episode per validation seed (see
+    :func:`validation_episodes`); summary statistics."""
+    rewards, collisions, distances, lengths = [], [], [], []
+    for _k, total, steps, info in validation_episodes(model, factory, seeds):
+        rewards.append(total)
+        collisions.append(float(bool(info["collision"])))
+        distances.append(float(info["com"][0]))
+        lengths.append(steps)
     return {
         "mean_reward": float(np.mean(rewards)),
         "std_reward": float(np.std(rewards)),

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.callbacks import validation_episodes
 from agents.policy import read_metadata
 from agents.seeds import validation_seeds
 from agents.training import condition_factories
@@ -38,34 +39,28 @@ COLUMNS = ["forward", "lateral", "crowd", "seed", "crowd_size", "position_error"
            "collision", "distance", "length", "relative_speed"]
 
 
+class Constant:
+    """The layer that always answers ``action``."""
+
+    def __init__(self, action: tuple[float, float]) -> None:
+        self.action = np.asarray(action, dtype=np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.action, state
+
+
 def run_action(action: tuple[float, float], factories: list, seeds: list[int]) -> list[dict]:
     """One episode per validation seed with the constant ``action``; a row per crowd."""
-    envs: dict[int, object] = {}
     rows = []
-    a = np.asarray(action, dtype=np.float32)
-    try:
-        for i, seed in enumerate(seeds):
-            k = i % len(factories)
-            if k not in envs:
-                envs[k] = factories[k]()
-            env = envs[k]
-            env.reset(seed=seed)
-            steps = 0
-            while True:
-                _, _, terminated, truncated, info = env.step(a)
-                steps += 1
-                if terminated or truncated:
-                    break
-            collided = bool(info["collision"])
-            rel = float(info["relative_velocity"]) if collided else float("nan")
-            kw = factories[k].env_kwargs
-            rows.append({"forward": action[0], "lateral": action[1], "crowd": i, "seed": seed,
-                         "crowd_size": int(kw["crowd_size"]), "position_error": float(kw["position_error"]),
-                         "velocity_error": float(kw["velocity_error"]), "collision": int(collided), "distance": float(info["com"][0]),
-                         "length": steps, "relative_speed": rel})
-    finally:
-        for env in envs.values():
-            env.close()
+    episodes = validation_episodes(Constant(action), factories, seeds)
+    for i, (seed, (k, _total, steps, info)) in enumerate(zip(seeds, episodes, strict=True)):
+        collided = bool(info["collision"])
+        rel = float(info["relative_velocity"]) if collided else float("nan")
+        kw = factories[k].env_kwargs
+        rows.append({"forward": action[0], "lateral": action[1], "crowd": i, "seed": seed,
+                     "crowd_size": int(kw["crowd_size"]), "position_error": float(kw["position_error"]),
+                     "velocity_error": float(kw["velocity_error"]), "collision": int(collided),
+                     "distance": float(info["com"][0]), "length": steps, "relative_speed": rel})
     return rows
 
 
