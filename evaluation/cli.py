@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
+import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -165,7 +166,8 @@ def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
     parser.add_argument(
         "--policy",
         action="append",
-        help=f"baseline name, saved model (.zip or directory); repeatable (default: {' '.join(DEFAULT_POLICIES)})",
+        help=f"baseline name, saved model (.zip or directory), or NAME=SPEC to name one in the results "
+             f"(e.g. two models whose metadata give the same name); repeatable (default: {' '.join(DEFAULT_POLICIES)})",
     )
     parser.add_argument("--preset", default="fine", help="discretisation preset: fine (default) or paper")
     parser.add_argument(
@@ -210,6 +212,28 @@ def _build_evaluate(parser: argparse.ArgumentParser) -> Handler:
     return _evaluate
 
 
+_LABEL = re.compile(r"[A-Za-z0-9_.@+-]+")
+
+
+def _policy_labels(values: list[str]) -> tuple[list[str | None], list[str]]:
+    """``--policy`` values as (labels, specs): ``NAME=SPEC`` gives ``NAME`` (letters, digits and
+    ``_.@+-``), anything else, or an existing path that contains ``=``, no label."""
+    labels: list[str | None] = []
+    specs: list[str] = []
+    for value in values:
+        name, sep, spec = value.partition("=")
+        if sep and not Path(value).exists():
+            if not _LABEL.fullmatch(name) or not spec:
+                raise ConfigError(f"--policy {value!r}: NAME=SPEC needs a NAME of letters, digits and _.@+- "
+                                  "and a SPEC (a baseline name or a saved model)")
+            labels.append(name)
+            specs.append(spec)
+        else:
+            labels.append(None)
+            specs.append(value)
+    return labels, specs
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     import ttd_gym
     from evaluation import scenarios as grid_module
@@ -241,10 +265,23 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.reference_speeds is not None:
         speeds = _speed_list(args.reference_speeds)
         policies = list(policies) + [f"{b}@{v:g}" for b in FRONT_BASELINES for v in speeds]
+    labels, specs = _policy_labels(policies)
     if args.trust_model:
         from evaluation.episode import trusted_model_specs
 
-        policies = trusted_model_specs(policies)
+        specs = trusted_model_specs(specs)
+    if any(label is not None for label in labels):
+        from evaluation.episode import policy_name, resolve_policy
+
+        # every spec resolved here, so that an unknown one fails before anything is written
+        resolved = [policy_name(resolve_policy(spec)) for spec in specs]
+        named = [label or name for label, name in zip(labels, resolved, strict=True)]
+        repeated = sorted({n for n in named if named.count(n) > 1})
+        if repeated:
+            raise ConfigError(f"several --policy values are named {repeated}: give each a NAME= of its own")
+        policies = dict(zip(named, specs, strict=True))
+    else:
+        policies = specs
     policy_labels(policies)  # unknown policies fail here, before anything is written
     out = Path(args.out)
     print(

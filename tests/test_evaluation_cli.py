@@ -48,6 +48,21 @@ def test_cli_evaluate_report_and_resume_end_to_end(tmp_path, capsys):
     capsys.readouterr()
 
 
+def test_cli_policy_labels_name_the_rows(tmp_path, capsys):
+    """``--policy NAME=SPEC`` names a policy in the results (the same episodes as unnamed)."""
+    out = tmp_path / "named"
+    common = ["-k", "1", *TINY, "--max-time", "2", "--workers", "1", "--no-progress"]
+    assert main(["evaluate", "--policy", "fast=mpc_ttd@0.6", "--policy", "mpc_ps", "--out", str(out), *common]) == 0
+    plain = tmp_path / "plain"
+    assert main(["evaluate", "--policy", "mpc_ttd@0.6", "--out", str(plain), *common]) == 0
+    named, unnamed = load_results(out), load_results(plain)
+    assert sorted(named["policy"].unique()) == ["fast", "mpc_ps"]
+    cols = [c for c in COLUMNS if c not in ("policy", "wall_time")]
+    pd.testing.assert_frame_equal(named[named["policy"] == "fast"][cols].reset_index(drop=True),
+                                  unnamed[cols].reset_index(drop=True))
+    capsys.readouterr()
+
+
 def test_executors_agree_on_the_real_environment():
     scenarios = grid((16,), (0.15,), (0.05,), 2)
     kwargs = {"env_kwargs": {"max_time": 3.0}, "progress": False}
@@ -70,6 +85,10 @@ def test_executors_agree_on_the_real_environment():
         (["evaluate", "--reference-speeds", "0.2,fast"], "'fast' is not a speed"),
         (["evaluate", "--reference-speeds", "0.2,0"], "must be in (0, 1] m/s"),
         (["evaluate", "--reference-speeds", "0.2,0.2"], "repeated reference speed"),
+        (["evaluate", "--policy", "bad name=mpc_ps"], "NAME=SPEC needs a NAME"),
+        (["evaluate", "--policy", "fast="], "NAME=SPEC needs a NAME"),
+        (["evaluate", "--policy", "mpc_ps=mpc_ttd", "--policy", "mpc_ps"], "named ['mpc_ps']"),
+        (["evaluate", "--policy", "a=mpc_pss"], "did you mean 'mpc_ps'"),
     ],
 )
 def test_cli_bad_arguments_exit_2_with_one_line(argv, message, capsys, tmp_path, monkeypatch):
