@@ -9,7 +9,9 @@ environment (unless already set) for the processes started inside the ``with`` b
 restores them after.
 
 The env's results do not depend on it: an MPC_TTD episode trace hashes the same with
-``OPENBLAS_NUM_THREADS=1`` and without (``bench/train_steps.py`` measures the speed).
+``OPENBLAS_NUM_THREADS=1`` and without, and ``bench/train_steps.py`` trains on the same
+episodes either way. On a quiet 2-core machine training runs at the same speed; under load, one
+env process made 1.05-1.16x more steps/s single-threaded (docs/agents.md).
 """
 
 from __future__ import annotations
