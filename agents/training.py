@@ -418,8 +418,9 @@ def _run(
         set_random_seed(seed)
         vec_cls = DummyVecEnv if n_envs == 1 else SubprocVecEnv
         vec_kwargs = {} if n_envs == 1 else {"start_method": "spawn"}
-        # the workers use the cores: single-threaded BLAS in each (the same bits, faster; the
-        # main process's own libraries, which run the policy and validation, are unaffected)
+        # the workers use the cores: single-threaded BLAS in each (the same bits; no nested
+        # threads when the machine is shared; the main process's own libraries, which run the
+        # policy and validation, are unaffected)
         with single_threaded_children():
             vec_env = VecMonitor(vec_cls(list(workers), **vec_kwargs), info_keywords=MONITOR_KEYWORDS)
         monitor = vec_env.results_writer = _monitor_writer(out / "monitor.csv", state.get("monitor_rows") if resume_from else None)
