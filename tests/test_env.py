@@ -503,15 +503,16 @@ def test_human_mode_returns_none_headless() -> None:
 
 def test_record_video(tmp_path) -> None:
     pytest.importorskip("moviepy", reason="gymnasium.wrappers.RecordVideo needs moviepy")
+    videos = tmp_path / "videos"  # a folder that does not exist yet (RecordVideo warns otherwise)
     env = gym.wrappers.RecordVideo(
-        gym.make(ENV_ID, render_mode="rgb_array", max_time=0.5, controller="mpc_ps"), str(tmp_path)
+        gym.make(ENV_ID, render_mode="rgb_array", max_time=0.5, controller="mpc_ps"), str(videos)
     )
     env.reset(seed=0)
     done = False
     while not done:
         done = any(env.step(np.zeros(2, np.float32))[2:4])
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    assert list(videos.glob("*.mp4"))
 
 
 def test_plan_path_of_exhausted_or_empty_plans() -> None:
