@@ -338,3 +338,53 @@ def test_policies_by_name():
     assert policy.controller == "mpc_ttd"
     with pytest.raises(ConfigError, match="did you mean 'mpc_ps'"):
         baselines.make("mpc_pss")
+
+
+@pytest.mark.parametrize("preset_name", ["fine", "paper"])
+def test_pattern_cache_builds_the_same_problems_as_a_fresh_model(preset_name):
+    """The rows cached per gait pattern (walking, objectives, the support centres' selection)
+    and the stacked problem are bit for bit those of a model that has never seen the pattern."""
+    rng = np.random.default_rng(5)
+    pos = np.stack([rng.uniform(3, 10, 12), rng.uniform(-3, 3, 12)], axis=1)
+    vel = np.stack([np.full(12, -0.5), rng.uniform(-0.2, 0.2, 12)], axis=1)
+    crowd = Crowd.from_people(pos, vel)
+    perception = PerceptionConfig(position_error=0.15, velocity_error=0.05)
+    ctrl = mpc_ttd()
+    seconds = 6.0 if preset_name == "fine" else 12.0
+    run = closed_loop(ctrl, preset_name, crowd=crowd, seconds=seconds, perception=perception, seed=2,
+                      stop_at_contact=False)
+    zones_of = [perceive(crowd, s.time, s.position, perception, np.random.default_rng(9))
+                for s in run.states]
+    vref = np.array([0.4, 0.05])
+    patterns = set()
+    for state, zones in zip(run.states, zones_of, strict=True):
+        fresh = mpc_ttd()
+        fresh.configure(RobotConfig(), preset(preset_name))
+        fresh._plan, fresh._age = ctrl.plan, ctrl._age  # the same followed plan (the linearisation)
+        a, ia, _, _ = ctrl.build(state, zones, vref)
+        b, ib, _, _ = fresh.build(state, zones, vref)
+        patterns.add(ctrl.model.pattern_key(ctrl.model.support(state)))
+        assert ia == ib and len(a.levels) == len(b.levels)
+        for la, lb in zip(a.levels, b.levels, strict=True):
+            for name in ("A", "lower", "upper", "weights"):
+                assert getattr(la, name).tobytes() == getattr(lb, name).tobytes(), (state.phase, la.name, name)
+                assert not getattr(la, name).flags.writeable
+        for sa, sb in zip(a.stacked(), b.stacked(), strict=True):
+            assert sa.tobytes() == sb.tobytes()
+    # the walk went through the initial double support and several steps of both feet
+    assert len(patterns) >= 4
+    assert len(ctrl.model._pattern_rows) == len(patterns)
+
+
+def test_decode_reuses_the_instants_maps_only_for_the_same_state():
+    model = MPCModel(RobotConfig(), preset("fine"))
+    plant = Plant(RobotConfig(), preset("fine"))
+    s0 = plant.initial_state()
+    s1 = RobotState(time=0.1, com=s0.com + np.array([[0.01, 0.0], [0.1, 0.0], [0.0, 0.0]]), feet=s0.feet, phase=0)
+    blocks, support, layout = model.blocks(s0, DangerZones.empty(0.0), np.array([0.3, 0.0]),
+                                           np.zeros((model.horizon + 1, 2)))
+    x = np.linspace(-0.1, 0.1, layout.n)
+    fresh = MPCModel(RobotConfig(), preset("fine"))
+    for state in (s0, s1):  # s0: the maps of the build; s1: another state, its own maps
+        a, b = model.decode(x, state, support, layout), fresh.decode(x, state, support, layout)
+        assert a.com.tobytes() == b.com.tobytes() and a.cop.tobytes() == b.cop.tobytes()

@@ -168,3 +168,21 @@ def test_bad_perception_inputs() -> None:
         perceive(crowd, 0.0, (0.0, 0.0), {"fov_radius": 4.0}, np.random.default_rng(0))  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="Crowd"):
         perceive(np.zeros((1, 2)), 0.0, (0.0, 0.0), config, np.random.default_rng(0))  # type: ignore[arg-type]
+
+
+def test_perceived_zones_equal_the_validating_constructor() -> None:
+    from ttd_gym.perception import perceive_people
+    from ttd_gym.zones import DangerZones
+
+    rng = np.random.default_rng(4)
+    pos = rng.uniform(-5, 5, (20, 2))
+    vel = rng.uniform(-1, 1, (20, 2))
+    config = PerceptionConfig(position_error=0.15, velocity_error=0.05)
+    zones = perceive_people(pos, vel, 0.3, 1.5, (0.0, 0.0), config, np.random.default_rng(0))
+    checked = DangerZones(zones.time, zones.centres, zones.velocities, zones.radii, zones.growth, zones.ids)
+    assert zones == checked and 0 < len(zones) < 20
+    for name in ("centres", "velocities", "radii", "growth", "ids"):
+        a, b = getattr(zones, name), getattr(checked, name)
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes() and not a.flags.writeable
+    with pytest.raises(ConfigError, match="person_radius"):
+        perceive_people(pos, vel, float("nan"), 1.5, (0.0, 0.0), config, np.random.default_rng(0))

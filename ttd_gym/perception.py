@@ -94,6 +94,7 @@ def perceive_people(
     if not isinstance(config, PerceptionConfig):
         raise ConfigError(f"perceive: config must be a PerceptionConfig, got {type(config).__name__}")
     time = check_finite("perceive time", time)
+    person_radius = check_finite("perceive person_radius", person_radius)
     com = check_array("perceive com_position", com_position, (2,))
     rng = check_generator("perceive rng", rng)
     true_positions = check_array("perceive positions", positions, (None, 2))
@@ -102,13 +103,14 @@ def perceive_people(
     distance_sq = np.sum((true_positions - com) ** 2, axis=1)
     seen = np.nonzero(distance_sq <= config.fov_radius**2)[0]
     count = seen.size
-    return DangerZones(
-        time=time,
-        centres=true_positions[seen] - z_err[seen],
-        velocities=velocities[seen] - v_err[seen],
-        radii=np.full(count, person_radius + config.position_error),
-        growth=np.full(count, config.velocity_error),
-        ids=seen.astype(np.int64),
+    # every array below is computed from the checked inputs: the zones need no second check
+    return DangerZones.trusted(
+        time,
+        true_positions[seen] - z_err[seen],
+        velocities[seen] - v_err[seen],
+        np.full(count, person_radius + config.position_error),
+        np.full(count, config.velocity_error),
+        seen.astype(np.int64),
     )
 
 

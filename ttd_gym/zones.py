@@ -49,6 +49,21 @@ class DangerZones:
             object.__setattr__(self, name, value)
 
     @classmethod
+    def trusted(cls, time: float, centres: np.ndarray, velocities: np.ndarray, radii: np.ndarray,
+                growth: np.ndarray, ids: np.ndarray) -> DangerZones:
+        """Zones from arrays their caller guarantees valid (finite float64 of the shapes above,
+        ``ids`` int64; what :func:`~ttd_gym.perception.perceive_people` computes from checked
+        inputs): no copy, no check; the arrays are made read-only. The same zones as the
+        validating constructor (tests/test_perception.py)."""
+        zones = object.__new__(cls)
+        for name, value in (("centres", centres), ("velocities", velocities), ("radii", radii),
+                            ("growth", growth), ("ids", ids)):
+            value.setflags(write=False)
+            object.__setattr__(zones, name, value)
+        object.__setattr__(zones, "time", time)
+        return zones
+
+    @classmethod
     def empty(cls, time: float) -> DangerZones:
         """No person perceived."""
         return cls(time, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0, int))

@@ -133,7 +133,9 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     starts = np.concatenate([[0], bp]).astype(np.int64)
     # fresh writable C arrays: numba compiles (and caches) one specialisation per array layout
     x_start = np.zeros(problem.n) if x0 is None else np.array(x0, dtype=np.float64)
-    x, code, at, iters, widened = kern.solve(np.ascontiguousarray(A, dtype=np.float64), np.array(lo), np.array(up), np.array(w), starts,
+    # (a problem's own stack is read-only: numba would compile a second specialisation for it)
+    A = A if A.flags.writeable and A.flags.c_contiguous and A.dtype == np.float64 else np.array(A, np.float64, order="C")
+    x, code, at, iters, widened = kern.solve(A, np.array(lo), np.array(up), np.array(w), starts,
                                x_start, float(options["reg"]), float(options["rank_tol"]),
                                float(options["rcond"]), float(options["dual_tol"]),
                                float(options["decrease_tol"]), int(options["max_iter"]),

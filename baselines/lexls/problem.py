@@ -210,11 +210,19 @@ class LexProblem:
     levels: tuple[Level, ...]
 
     @classmethod
-    def trusted(cls, levels: tuple[Level, ...]) -> LexProblem:
+    def trusted(cls, levels: tuple[Level, ...],
+                stacked: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                               NDArray[np.float64], NDArray[np.int64]] | None = None) -> LexProblem:
         """A problem of levels made by :meth:`Level.trusted` with indices ``0..P-1`` and one
-        ``n``: no check (the MPC's fast path)."""
+        ``n``: no check (the MPC's fast path). ``stacked``: what :meth:`stacked` returns, when
+        the caller already has it (the levels are row slices of those arrays, e.g. the MPC's
+        build): kept, made read-only, and returned by :meth:`stacked` instead of a new stack."""
         problem = object.__new__(cls)
         object.__setattr__(problem, "levels", tuple(levels))
+        if stacked is not None:
+            for arr in stacked:
+                arr.setflags(write=False)
+            object.__setattr__(problem, "_stacked", tuple(stacked))
         return problem
 
     def __post_init__(self) -> None:
@@ -251,8 +259,12 @@ class LexProblem:
         """All levels stacked: ``(A, lower, upper, weights, break_points)``.
 
         ``break_points[k]`` is the cumulative row count after level ``k`` (DAQP's convention),
-        so level ``k`` is rows ``break_points[k-1]:break_points[k]``.
+        so level ``k`` is rows ``break_points[k-1]:break_points[k]``. The arrays are read-only
+        when the problem was made with them (:meth:`trusted`), fresh copies otherwise.
         """
+        cached = self.__dict__.get("_stacked")
+        if cached is not None:
+            return cached
         A = np.vstack([lev.A for lev in self.levels])
         lower = np.concatenate([lev.lower for lev in self.levels])
         upper = np.concatenate([lev.upper for lev in self.levels])

@@ -181,13 +181,12 @@ class _State:
 
 
 class _Rows:
-    """Every level's rows stacked once per solve; :meth:`levels` slices them."""
+    """Every level's rows stacked once per solve (or the problem's own stack, when it was built
+    with one: :meth:`LexProblem.trusted`); :meth:`levels` slices them."""
 
-    def __init__(self, levels: tuple) -> None:
-        self.A = np.concatenate([lev.A for lev in levels])
-        self.lower = np.concatenate([lev.lower for lev in levels])
-        self.upper = np.concatenate([lev.upper for lev in levels])
-        self.start = [0, *accumulate(lev.A.shape[0] for lev in levels)]
+    def __init__(self, problem: LexProblem) -> None:
+        self.A, self.lower, self.upper, _, _ = problem.stacked()
+        self.start = [0, *accumulate(lev.A.shape[0] for lev in problem.levels)]
 
     def levels(self, first: int, last: int) -> tuple[Array, Array, Array]:
         """The rows of levels ``first..last`` (none if ``last < first``)."""
@@ -376,7 +375,7 @@ def merged_attempt(problem: LexProblem, reg: float, widen: float) -> Array | Non
     n = problem.n
     st = _State(n, np.zeros(n), widen)
     w2 = last.weights**2
-    A, lo, up = _Rows(levels).levels(0, L - 2)
+    A, lo, up = _Rows(problem).levels(0, L - 2)
     P, q = _final_cost(st, last, reg, w2, _norm2(last, w2))
     try:
         y = _hard_qp(st, A, lo, up, P, q)
@@ -417,7 +416,7 @@ def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,
     L = len(levels)
     n = problem.n
     st = _State(n, np.zeros(n), options['widen'])
-    rows = _Rows(levels)
+    rows = _Rows(problem)
     last = levels[-1]
     last_eq = bool(np.all(last.lower == last.upper))
     last_w2 = last.weights**2

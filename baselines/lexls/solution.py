@@ -75,9 +75,7 @@ def make_solution(problem: LexProblem, x: NDArray[np.float64], *, status: str, i
     # each level's A x on its own (the same products as Level.violation), then the element-wise
     # rest for all levels at once (the same values) and each level's sum of its own slice
     ax = np.concatenate([lev.A @ x for lev in levels])
-    lower = np.concatenate([lev.lower for lev in levels])
-    upper = np.concatenate([lev.upper for lev in levels])
-    weights = np.concatenate([lev.weights for lev in levels])
+    _, lower, upper, weights, _ = problem.stacked()  # the problem's own stack where it has one
     v = ax - np.clip(ax, lower, upper)
     sq = (weights * v) ** 2
     bounds = [0, *accumulate(lev.A.shape[0] for lev in levels)]

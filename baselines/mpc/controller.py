@@ -233,7 +233,12 @@ class MPCController:
                 levels.append(Level(A_all[rows], lower_all[rows], upper_all[rows], weights_all[rows],
                                     self.level_names[i], len(levels)))
             index.append(i)
-        return LexProblem.trusted(tuple(levels)), index, support, layout
+        if trusted:  # the levels are row slices of the stacked arrays: the solvers reuse them
+            bp = np.cumsum([lev.A.shape[0] for lev in levels]).astype(np.int64)
+            problem = LexProblem.trusted(tuple(levels), (A_all, lower_all, upper_all, weights_all, bp))
+        else:
+            problem = LexProblem.trusted(tuple(levels))
+        return problem, index, support, layout
 
     def step(
         self, state: RobotState, zones: DangerZones, reference_velocity: np.ndarray

@@ -136,6 +136,9 @@ class StepTerms:
     layout: Layout
     maps: list[dict[str, tuple[np.ndarray, np.ndarray]]]  # per axis: MPCModel.com_maps
     feet: list[tuple[np.ndarray, np.ndarray]]  # per axis: the support centres' (selection, constant)
+    #: the cache entry of this instant's gait pattern (MPCModel.pattern_key): rows that depend on
+    #: nothing else, shared across steps, read-only
+    pattern: dict[str, Any] = field(default_factory=dict)
     collision: CollisionRows | None = field(default=None)  # filled by MPCModel.collision_rows
 
 
@@ -218,6 +221,13 @@ class MPCModel:
         self._eye = eye  # the map of p onto P
         # com_maps' matrices per (layout.n, axis)
         self._map_matrices: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        # the rows that depend only on the gait pattern of the horizon (which instants stand on
+        # which footstep, relative to the current one), never on the state: built once per
+        # pattern (a bounded set: the initial double support, then a period of two steps) and
+        # shared, read-only; see pattern_key
+        self._pattern_rows: dict[tuple, dict[str, Any]] = {}
+        # the last instant's com_maps (state, layout.n, per axis), for decode()
+        self._last_maps: tuple[RobotState, int, list[dict[str, tuple[np.ndarray, np.ndarray]]]] | None = None
         # The settling tail after t_N: with (S) and the CoP held at p_N the CoM obeys
         # c(t_N + tau) = p_N + (c_N - p_N) exp(-w tau). Its speed w |c_N - p_N| exp(-w tau) is at most
         # max_speed exp(-w tau) with max_speed = w * (CoM box half-diagonal + CoP box half-diagonal)
@@ -237,24 +247,49 @@ class MPCModel:
         j = max(support.first, 0)
         return state.feet[self.gait.side(j)]
 
-    def _foot_terms(
-        self, state: RobotState, support: Support, layout: Layout, axis: int
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """For instants 1..N: (selection (N, n) of the support centre's variable part, constant)."""
-        N = self.horizon
-        sel = np.zeros((N, layout.n))
-        const = np.zeros(N)
+    def pattern_key(self, support: Support) -> tuple:
+        """What the state-independent rows of an instant depend on: each instant's footstep
+        relative to the current one (the standing double support as ``None``), whether instant 0
+        is in the standing double support, and the side of the current footstep."""
         base = max(support.first, 0)
-        known = self._known_foot(state, support)[axis]
-        mid = state.feet[:, axis].mean()
-        for k in range(1, N + 1):
-            j = int(support.foot[k])
-            if j == DOUBLE_SUPPORT:
-                const[k - 1] = mid
-            elif j == base:
-                const[k - 1] = known
-            else:
-                sel[k - 1, layout.step(axis).start + (j - base - 1)] = 1.0
+        return (support.first < 0, base % 2,
+                tuple(None if j == DOUBLE_SUPPORT else j - base for j in support.foot.tolist()))
+
+    def _pattern(self, support: Support) -> dict[str, Any]:
+        """The cache entry of this instant's gait pattern (filled lazily by the blocks)."""
+        key = self.pattern_key(support)
+        entry = self._pattern_rows.get(key)
+        if entry is None:
+            entry = self._pattern_rows[key] = {}
+        return entry
+
+    def _foot_terms(
+        self, state: RobotState, support: Support, layout: Layout, axis: int,
+        entry: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """For instants 1..N: (selection (N, n) of the support centre's variable part, constant).
+
+        The selection depends only on the gait pattern: built once per pattern (kept in ``entry``,
+        the pattern's cache entry), read-only."""
+        N = self.horizon
+        if entry is None:
+            entry = self._pattern(support)
+        cached = entry.get(("feet", axis))
+        if cached is None:
+            base = max(support.first, 0)
+            sel = np.zeros((N, layout.n))
+            foot = support.foot[1:]
+            for k in np.nonzero((foot != DOUBLE_SUPPORT) & (foot != base))[0]:
+                sel[k, layout.step(axis).start + (int(foot[k]) - base - 1)] = 1.0
+            sel.setflags(write=False)
+            standing, current = foot == DOUBLE_SUPPORT, foot == base
+            standing.setflags(write=False)
+            current.setflags(write=False)
+            cached = entry[("feet", axis)] = (sel, standing, current)
+        sel, standing, current = cached
+        const = np.zeros(N)
+        const[standing] = state.feet[:, axis].mean()
+        const[current] = self._known_foot(state, support)[axis]
         return sel, const
 
     def layout(self, support: Support) -> Layout:
@@ -303,6 +338,10 @@ class MPCModel:
         """The terms every block of this instant is built from (supports, layout, affine maps)."""
         support = self.support(state)
         layout = self.layout(support)
+        entry = self._pattern(support)
+        maps = [self.com_maps(state, layout, a) for a in (0, 1)]
+        # decode() of this instant's answer reuses them (the state is immutable)
+        self._last_maps = (state, layout.n, maps)
         return StepTerms(
             state=state,
             zones=zones,
@@ -310,8 +349,9 @@ class MPCModel:
             predicted_com=np.asarray(predicted_com),
             support=support,
             layout=layout,
-            maps=[self.com_maps(state, layout, a) for a in (0, 1)],
-            feet=[self._foot_terms(state, support, layout, a) for a in (0, 1)],
+            maps=maps,
+            feet=[self._foot_terms(state, support, layout, a, entry) for a in (0, 1)],
+            pattern=entry,
         )
 
     def blocks(
@@ -356,26 +396,32 @@ class MPCModel:
 
     @block("walking")
     def block_walking(self, terms: StepTerms) -> Block:
-        """(W): CoP in the support region (2), CoM in its box (3), step region (4)."""
+        """(W): CoP in the support region (2), CoM in its box (3), step region (4).
+
+        Without the standing double support in the horizon the rows depend only on the gait
+        pattern: built once per pattern (read-only), only the bounds each step."""
         robot = self.robot
         state, support, layout, maps, feet = terms.state, terms.support, terms.layout, terms.maps, terms.feet
         n = layout.n
         hcop = robot.cop_half_size
         hcom = robot.com_half_size
         ds = support.foot[1:] == DOUBLE_SUPPORT
+        entry = terms.pattern
+        cached = None if np.any(ds) else entry.get("walking")
 
         walk_A, walk_l, walk_u = [], [], []
         for a in (0, 1):
             pm, pc = maps[a]["p"]
             cm, cc = maps[a]["c"]
             fs, fc = feet[a]
-            # (2) CoP in the support foot's box (single-foot instants)
+            # (2) CoP in the support foot's box (single-foot instants), (3) CoM in the box around
+            # the support centre
             rows = ~ds
-            walk_A.append((pm[1:] - fs)[rows])
+            if cached is None:
+                walk_A.append((pm[1:] - fs)[rows])
+                walk_A.append(cm[1:] - fs)
             walk_l.append((fc - pc[1:] - hcop[a])[rows])
             walk_u.append((fc - pc[1:] + hcop[a])[rows])
-            # (3) CoM in the box around the support centre
-            walk_A.append(cm[1:] - fs)
             walk_l.append(fc - cc[1:] - hcom[a])
             walk_u.append(fc - cc[1:] + hcom[a])
         if np.any(ds):
@@ -400,17 +446,26 @@ class MPCModel:
                 side = self.gait.side(int(j))
                 lat = robot.step_y if side == 0 else (-robot.step_y[1], -robot.step_y[0])
                 for a, bounds in ((0, robot.step_x), (1, lat)):
-                    row = np.zeros(n)
-                    row[layout.step(a).start + m] = 1.0
                     offset = 0.0
+                    if cached is None:
+                        row = np.zeros(n)
+                        row[layout.step(a).start + m] = 1.0
                     if j - 1 == base:
                         offset = known[a]
-                    else:
+                    elif cached is None:
                         row[layout.step(a).start + m - 1] = -1.0
-                    walk_A.append(row[None])
+                    if cached is None:
+                        walk_A.append(row[None])
                     walk_l.append(np.array([bounds[0] + offset]))
                     walk_u.append(np.array([bounds[1] + offset]))
-        return Block(np.vstack(walk_A), np.concatenate(walk_l), np.concatenate(walk_u))
+        if cached is None:
+            A = np.vstack(walk_A)
+            if not np.any(ds):
+                A.setflags(write=False)
+                entry["walking"] = A
+        else:
+            A = cached
+        return Block(A, np.concatenate(walk_l), np.concatenate(walk_u))
 
     @block("stop")
     def block_stop(self, terms: StepTerms) -> Block:
@@ -576,23 +631,33 @@ class MPCModel:
 
     @block("objectives")
     def block_objectives(self, terms: StepTerms) -> Block:
-        """(O_s) velocity tracking and (O_r) CoP centring at every instant 1..N, weighted."""
+        """(O_s) velocity tracking and (O_r) CoP centring at every instant 1..N, weighted.
+
+        The rows and weights depend only on the gait pattern: built once per pattern, read-only."""
         N, maps, feet = self.horizon, terms.maps, terms.feet
-        obj_A, obj_b, obj_w = [], [], []
+        entry = terms.pattern
+        cached = entry.get("objectives")
+        obj_b = []
         vref = terms.reference_velocity
         for a in (0, 1):
-            vm, vc = maps[a]["v"]
-            obj_A.append(vm[1:])
+            vc = maps[a]["v"][1]
             obj_b.append(vref[a] - vc[1:])
-            obj_w.append(np.full(N, np.sqrt(self.velocity_weight)))
         for a in (0, 1):
-            pm, pc = maps[a]["p"]
-            fs, fc = feet[a]
-            obj_A.append(pm[1:] - fs)
+            pc = maps[a]["p"][1]
+            fc = feet[a][1]
             obj_b.append(fc - pc[1:])
-            obj_w.append(np.full(N, np.sqrt(self.cop_weight)))
         b = np.concatenate(obj_b)
-        return Block(np.vstack(obj_A), b, b.copy(), np.concatenate(obj_w))
+        if cached is None:
+            obj_A = [maps[a]["v"][0][1:] for a in (0, 1)]
+            obj_A += [maps[a]["p"][0][1:] - feet[a][0] for a in (0, 1)]
+            weights = np.concatenate([np.full(2 * N, np.sqrt(self.velocity_weight)),
+                                      np.full(2 * N, np.sqrt(self.cop_weight))])
+            A = np.vstack(obj_A)
+            A.setflags(write=False)
+            weights.setflags(write=False)
+            cached = entry["objectives"] = (A, weights)
+        A, weights = cached
+        return Block(A, b, b.copy(), weights)
 
     # ------------------------------------------------------------------ decoding
     def decode(self, x: np.ndarray, state: RobotState, support: Support, layout: Layout) -> Plan:
@@ -600,8 +665,10 @@ class MPCModel:
         N = self.horizon
         com = np.zeros((N + 1, 3, 2))
         cop = np.zeros((N + 1, 2))
+        last = self._last_maps
+        reuse = last is not None and last[0] is state and last[1] == layout.n
         for a in (0, 1):
-            maps = self.com_maps(state, layout, a)
+            maps = last[2][a] if reuse else self.com_maps(state, layout, a)
             for row, name in ((0, "c"), (1, "v")):
                 mat, const = maps[name]
                 com[:, row, a] = mat @ x + const

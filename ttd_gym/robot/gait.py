@@ -78,6 +78,11 @@ class Gait:
         g = np.asarray(g)
         return np.where(g < self.initial, DOUBLE_SUPPORT, (g - self.initial) // self.per_step)
 
+    def foot(self, g: int) -> int:
+        """:meth:`foot_index` of one gait instant, as an int (no array round trip)."""
+        g = int(g)
+        return DOUBLE_SUPPORT if g < self.initial else (g - self.initial) // self.per_step
+
     @staticmethod
     def side(j: int) -> int:
         """Which foot footstep ``j`` is: :data:`RIGHT` for even ``j``, :data:`LEFT` for odd."""
@@ -91,5 +96,5 @@ class Gait:
 
     def is_transfer(self, g: int) -> bool:
         """Whether the interval from gait instant ``g`` to ``g + 1`` lands a new footstep."""
-        a, b = int(self.foot_index(g)), int(self.foot_index(g + 1))
+        a, b = self.foot(g), self.foot(int(g) + 1)
         return a >= 0 and b != a

@@ -91,7 +91,7 @@ class Plant:
 
     def stance_foot(self, state: RobotState) -> int:
         """:data:`LEFT`, :data:`RIGHT`, or :data:`DOUBLE_SUPPORT` while standing at the start."""
-        j = int(self.gait.foot_index(state.phase))
+        j = self.gait.foot(state.phase)
         return DOUBLE_SUPPORT if j < 0 else self.gait.side(j)
 
     def support_centre(self, state: RobotState) -> np.ndarray:
@@ -128,7 +128,7 @@ class Plant:
             landing = np.asarray(landing, dtype=np.float64)
             if landing.shape != (2,) or not np.all(np.isfinite(landing)):
                 raise ConfigError(f"landing must be a finite array of shape (2,), got {landing!r}")
-            side = self.gait.side(int(self.gait.foot_index(state.phase + 1)))
+            side = self.gait.side(self.gait.foot(state.phase + 1))
             feet[side] = landing
         elif landing is not None:
             raise ConfigError(
