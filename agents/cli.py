@@ -152,7 +152,10 @@ def _train(args: argparse.Namespace) -> int:
             lambda_lr=args.lambda_lr,
         )
     final = policy.validation[-1] if policy.validation else None
-    summary = f"{policy.num_timesteps} timesteps in {policy.seconds:.0f} s ({policy.steps_per_second:.0f} steps/s)"
+    # the wall time is over all segments of a resumed run, steps_per_second the last segment's
+    overall = policy.num_timesteps / policy.seconds if policy.seconds > 0 else float("nan")
+    summary = (f"{policy.num_timesteps} timesteps in {policy.seconds:.0f} s over all segments "
+               f"({overall:.0f} steps/s; {policy.steps_per_second:.0f} in the last segment)")
     if final is not None:
         summary += f"; validation: reward {final['mean_reward']:.2f}, collision rate {final['collision_rate']:.2f}"
     print(f"{policy.out / 'model.zip'}: {summary}", file=sys.stderr)
