@@ -213,3 +213,25 @@ def test_committed_heldout_rows_of_the_learned_layers_are_reproduced(run, policy
     for column, value in new.items():
         if column != "wall_time":
             _assert_same(column, row[column], value)
+
+
+HELDOUT_ACTIVESET = ROOT / "results" / "rl" / "heldout_activeset" / "episodes.csv"
+
+
+@pytest.mark.skipif(not HELDOUT_ACTIVESET.exists(), reason="results/rl/heldout_activeset is not in this checkout")
+@pytest.mark.parametrize("scenario", [
+    "z32-p0.150-v0.050-k0010-s5e153091d88354b8",  # made at 37ef91d
+    "z24-p0.150-v0.000-k0010-s3380cbda1650364a",
+])
+def test_committed_heldout_rows_of_the_5m_layer_are_reproduced(scenario):
+    """results/rl/heldout_activeset: ppo_ttd_grid's (the 5M run's) short rows with perception
+    errors, re-run through its model file under the default solver (activeset), give the
+    committed row; the row is labelled by run (``--policy ppo_ttd_grid=...``), the model's own
+    name is ``ppo_mpc_ttd``."""
+    pytest.importorskip("stable_baselines3")
+    row, s = _committed_row(HELDOUT_ACTIVESET, "ppo_ttd_grid", scenario)
+    new = run_episode(str(ROOT / "results" / "rl" / "ppo_ttd_grid" / "model.zip"), s, "fine")
+    assert new["policy"] == "ppo_mpc_ttd"
+    for column, value in new.items():
+        if column not in ("wall_time", "policy"):
+            _assert_same(column, row[column], value)
