@@ -262,3 +262,23 @@ def test_mpc_build_with_a_non_finite_state_names_the_row() -> None:
         pytest.skip("RobotState is not a plain dataclass")
     with pytest.raises(ProblemError, match="not finite|NaN"):
         ctrl.build(bad, DangerZones.empty(0.0), np.array([0.5, 0.0]))
+
+
+@pytest.mark.parametrize("backend", ["activeset", "sequential"])
+def test_a_problem_with_its_own_stack_solves_to_the_same_bits(backend) -> None:
+    """LexProblem.trusted(levels, stacked): the solvers and the solution's violations reuse the
+    given stack; the answer is the one of the same levels without it, bit for bit."""
+    p = mpc_like(np.random.default_rng(11), n=12, m_total=80, n_levels=5)
+    A, lo, up, w, bp = p.stacked()
+    starts = [0, *bp.tolist()]
+    for arr in (A, lo, up, w):
+        arr.setflags(write=False)
+    levels = tuple(Level.trusted_views(A[a:b], lo[a:b], up[a:b], w[a:b], lev.name, k)
+                   for k, (lev, a, b) in enumerate(zip(p.levels, starts[:-1], starts[1:], strict=True)))
+    q = LexProblem.trusted(levels, (A, lo, up, w, bp))
+    assert q.stacked()[0] is A and not q.stacked()[4].flags.writeable
+    sp, sq = solve(p, backend), solve(q, backend)
+    assert sp.x.tobytes() == sq.x.tobytes()
+    assert sp.violation_norms.tobytes() == sq.violation_norms.tobytes()
+    for vp, vq in zip(sp.violations, sq.violations, strict=True):
+        assert vp.tobytes() == vq.tobytes()

@@ -187,6 +187,15 @@ class Level:
         lev.__dict__.update(A=A, lower=lower, upper=upper, weights=weights, name=name, _index=index)
         return lev
 
+    @classmethod
+    def trusted_views(cls, A: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64],
+                      weights: NDArray[np.float64], name: str, index: int) -> Level:
+        """:meth:`trusted` for arrays that are already read-only (e.g. row slices of a read-only
+        stack, as the MPC's build makes them): the same level, without the flag calls."""
+        lev = object.__new__(cls)
+        lev.__dict__.update(A=A, lower=lower, upper=upper, weights=weights, name=name, _index=index)
+        return lev
+
     def _with_index(self, index: int) -> Level:
         """Re-validate under its index so that messages name it (internal)."""
         return Level(self.A, self.lower, self.upper, self.weights, self.name, index)

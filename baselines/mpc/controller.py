@@ -172,7 +172,7 @@ class MPCController:
         idx = self._age + np.arange(N + 1 + J)
         out = plan.com[np.minimum(idx, plan.horizon), 0, :].copy()
         beyond = idx > plan.horizon
-        if np.any(beyond):
+        if beyond.any():
             last = plan.com[plan.horizon]
             p_end = last[0] - last[2] / model.omega**2
             decay = np.exp(-model.omega * model.period * (idx[beyond] - plan.horizon))
@@ -190,51 +190,65 @@ class MPCController:
         # every level's blocks, in order; stacked once and checked once (not level by level: 18
         # levels of a few rows each made the per-level copies and checks 0.6 ms a step); the
         # levels are row slices of the stacked arrays, the same values bit for bit
-        groups: list[tuple[int, list[Block]]] = []
+        groups: list[tuple[int, int]] = []  # (hierarchy level, rows) of the levels with rows
+        parts: list[Block] = []
         for i, names in enumerate(self._levels):
-            present = [blocks[name] for name in names if name in blocks and blocks[name].rows > 0]
-            if present:
-                groups.append((i, present))
-        parts = [b for _, present in groups for b in present]
+            rows = 0
+            for name in names:
+                blk = blocks.get(name)
+                if blk is not None:
+                    m = blk.A.shape[0]
+                    if m > 0:
+                        parts.append(blk)
+                        rows += m
+            if rows:
+                groups.append((i, rows))
         if not parts:
             return LexProblem.trusted(()), [], support, layout
-        A_all = np.vstack([b.A for b in parts]).astype(np.float64, copy=False)
+        A_all = np.concatenate([b.A for b in parts], axis=0).astype(np.float64, copy=False)
         lower_all = np.concatenate([b.lower for b in parts]).astype(np.float64, copy=False)
         upper_all = np.concatenate([b.upper for b in parts]).astype(np.float64, copy=False)
         # weight 1 where a block has none: one array of ones, the weighted blocks copied in
         weights_all = np.ones(A_all.shape[0])
         start = 0
         for b in parts:
+            m = b.A.shape[0]
             if b.weights is not None:
-                if np.shape(b.weights) != (b.rows,):
+                if np.shape(b.weights) != (m,):
                     name = next(k for k, v in blocks.items() if v is b)
-                    raise ConfigError(f"block {name!r} has {b.rows} rows but weights of shape "
-                                      f"{np.shape(b.weights)}; expected ({b.rows},)")
-                weights_all[start:start + b.rows] = b.weights
-            start += b.rows
+                    raise ConfigError(f"block {name!r} has {m} rows but weights of shape "
+                                      f"{np.shape(b.weights)}; expected ({m},)")
+                weights_all[start:start + m] = b.weights
+            start += m
+        # finite A; lower <= upper (False at any NaN); no upper bound -inf, no lower bound +inf
         trusted = bool(
-            np.isfinite(A_all).all() and not np.isnan(lower_all).any() and not np.isnan(upper_all).any()
-            and np.all(lower_all <= upper_all) and not np.any(upper_all == -np.inf)
-            and not np.any(lower_all == np.inf)
+            np.isfinite(A_all).all() and (lower_all <= upper_all).all()
+            and lower_all.max() < np.inf and upper_all.min() > -np.inf
         )
         levels: list[Level] = []
         index: list[int] = []
+        stops: list[int] = []
         start = 0
-        for i, present in groups:
-            stop = start + sum(b.rows for b in present)
+        if trusted:
+            # read-only once: every level's arrays are views of these, read-only too
+            for arr in (A_all, lower_all, upper_all, weights_all):
+                arr.setflags(write=False)
+        for i, rows_i in groups:
+            stop = start + rows_i
             rows = slice(start, stop)
             start = stop
             if trusted:
                 # the blocks are the model's own arrays: skip the validating constructor; the
                 # same Level, bit for bit
-                levels.append(Level.trusted(A_all[rows], lower_all[rows], upper_all[rows],
-                                            weights_all[rows], self.level_names[i], len(levels)))
+                levels.append(Level.trusted_views(A_all[rows], lower_all[rows], upper_all[rows],
+                                                  weights_all[rows], self.level_names[i], len(levels)))
             else:  # a non-finite state: the validating constructor names the bad row
                 levels.append(Level(A_all[rows], lower_all[rows], upper_all[rows], weights_all[rows],
                                     self.level_names[i], len(levels)))
             index.append(i)
+            stops.append(stop)
         if trusted:  # the levels are row slices of the stacked arrays: the solvers reuse them
-            bp = np.cumsum([lev.A.shape[0] for lev in levels]).astype(np.int64)
+            bp = np.array(stops, dtype=np.int64)
             problem = LexProblem.trusted(tuple(levels), (A_all, lower_all, upper_all, weights_all, bp))
         else:
             problem = LexProblem.trusted(tuple(levels))

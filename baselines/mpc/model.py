@@ -288,7 +288,8 @@ class MPCModel:
             cached = entry[("feet", axis)] = (sel, standing, current)
         sel, standing, current = cached
         const = np.zeros(N)
-        const[standing] = state.feet[:, axis].mean()
+        if standing.any():  # the middle of both feet (what state.feet[:, axis].mean() computes)
+            const[standing] = np.add.reduce(state.feet[:, axis]) / 2
         const[current] = self._known_foot(state, support)[axis]
         return sel, const
 
@@ -406,8 +407,9 @@ class MPCModel:
         hcop = robot.cop_half_size
         hcom = robot.com_half_size
         ds = support.foot[1:] == DOUBLE_SUPPORT
+        standing = bool(ds.any())
         entry = terms.pattern
-        cached = None if np.any(ds) else entry.get("walking")
+        cached = None if standing else entry.get("walking")
 
         walk_A, walk_l, walk_u = [], [], []
         for a in (0, 1):
@@ -420,11 +422,17 @@ class MPCModel:
             if cached is None:
                 walk_A.append((pm[1:] - fs)[rows])
                 walk_A.append(cm[1:] - fs)
-            walk_l.append((fc - pc[1:] - hcop[a])[rows])
-            walk_u.append((fc - pc[1:] + hcop[a])[rows])
-            walk_l.append(fc - cc[1:] - hcom[a])
-            walk_u.append(fc - cc[1:] + hcom[a])
-        if np.any(ds):
+            dp = fc - pc[1:]
+            dc = fc - cc[1:]
+            if standing:
+                walk_l.append((dp - hcop[a])[rows])
+                walk_u.append((dp + hcop[a])[rows])
+            else:  # every instant on one foot: no mask
+                walk_l.append(dp - hcop[a])
+                walk_u.append(dp + hcop[a])
+            walk_l.append(dc - hcom[a])
+            walk_u.append(dc + hcom[a])
+        if standing:
             # (2) in the standing double support: the convex hull of both feet's CoP boxes
             normals, offsets = _hull_of_boxes(state.feet, hcop)
             for k in np.nonzero(ds)[0] + 1:
@@ -442,8 +450,9 @@ class MPCModel:
         if future.size:
             base = max(support.first, 0)
             known = self._known_foot(state, support)
-            for m, j in enumerate(future):
-                side = self.gait.side(int(j))
+            step_l, step_u = [], []
+            for m, j in enumerate(future.tolist()):
+                side = self.gait.side(j)
                 lat = robot.step_y if side == 0 else (-robot.step_y[1], -robot.step_y[0])
                 for a, bounds in ((0, robot.step_x), (1, lat)):
                     offset = 0.0
@@ -456,11 +465,13 @@ class MPCModel:
                         row[layout.step(a).start + m - 1] = -1.0
                     if cached is None:
                         walk_A.append(row[None])
-                    walk_l.append(np.array([bounds[0] + offset]))
-                    walk_u.append(np.array([bounds[1] + offset]))
+                    step_l.append(bounds[0] + offset)
+                    step_u.append(bounds[1] + offset)
+            walk_l.append(np.array(step_l, dtype=np.float64))
+            walk_u.append(np.array(step_u, dtype=np.float64))
         if cached is None:
             A = np.vstack(walk_A)
-            if not np.any(ds):
+            if not standing:
                 A.setflags(write=False)
                 entry["walking"] = A
         else:
@@ -512,9 +523,10 @@ class MPCModel:
         if pred.shape[0] < N + 1 + J:  # no tail given: the last predicted position
             pred = np.vstack([pred, np.repeat(pred[-1:], N + 1 + J - pred.shape[0], axis=0)])
         normal = pred[1 : N + 1 + J, None, :] - centres  # (N+J, P, 2)
-        dist = np.linalg.norm(normal, axis=-1)
+        # np.linalg.norm(normal, axis=-1), its own arithmetic without its Python wrapper
+        dist = np.sqrt(np.add.reduce(normal * normal, axis=-1))
         bad = dist < 1e-9
-        if np.any(bad):
+        if bad.any():
             fallback = state.com[0][None, None, :] - centres
             fdist = np.linalg.norm(fallback, axis=-1)
             fallback = np.where(
@@ -531,8 +543,15 @@ class MPCModel:
         # tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T); all instants at once (the
         # same element-wise arithmetic as one instant at a time)
         F = self.settle_decay
-        mx = np.concatenate([cmx[1 : N + 1], F[:, None] * cmx[N] + (1.0 - F)[:, None] * pmx[N]])
-        my = np.concatenate([cmy[1 : N + 1], F[:, None] * cmy[N] + (1.0 - F)[:, None] * pmy[N]])
+        # the matrices depend only on the layout: built once per layout.n, read-only
+        tail = self._map_matrices.get((terms.layout.n, -1))
+        if tail is None:
+            mx = np.concatenate([cmx[1 : N + 1], F[:, None] * cmx[N] + (1.0 - F)[:, None] * pmx[N]])
+            my = np.concatenate([cmy[1 : N + 1], F[:, None] * cmy[N] + (1.0 - F)[:, None] * pmy[N]])
+            mx.setflags(write=False)
+            my.setflags(write=False)
+            tail = self._map_matrices[(terms.layout.n, -1)] = {"x": mx, "y": my}
+        mx, my = tail["x"], tail["y"]
         kx = np.concatenate([ccx[1 : N + 1], F * ccx[N] + (1.0 - F) * pcx[N]])
         ky = np.concatenate([ccy[1 : N + 1], F * ccy[N] + (1.0 - F) * pcy[N]])
         A3 = normal[:, :, :1] * mx[:, None, :] + normal[:, :, 1:] * my[:, None, :]  # (N+J, P, n)

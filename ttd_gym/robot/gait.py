@@ -72,6 +72,7 @@ class Gait:
         self.discretisation = discretisation
         self.initial = discretisation.initial_double_support
         self.per_step = discretisation.samples_per_step
+        self._supports: dict[tuple[int, int], Support] = {}  # support()'s cache
 
     def foot_index(self, g: int | np.ndarray) -> np.ndarray:
         """Footstep index of gait instant(s) ``g`` (-1 in the standing double support)."""
@@ -91,8 +92,17 @@ class Gait:
         return RIGHT if j % 2 == 0 else LEFT
 
     def support(self, g0: int, horizon: int) -> Support:
-        """Supports of the instants ``g0 .. g0 + horizon``."""
-        return Support(g0=int(g0), foot=self.foot_index(np.arange(g0, g0 + horizon + 1)).astype(int))
+        """Supports of the instants ``g0 .. g0 + horizon`` (``foot`` read-only: the same object
+        is returned again for the same instants, from a cache of the last few hundred)."""
+        key = (int(g0), int(horizon))
+        out = self._supports.get(key)
+        if out is None:
+            foot = self.foot_index(np.arange(g0, g0 + horizon + 1)).astype(int)
+            foot.setflags(write=False)
+            if len(self._supports) >= 512:
+                self._supports.clear()
+            out = self._supports[key] = Support(g0=key[0], foot=foot)
+        return out
 
     def is_transfer(self, g: int) -> bool:
         """Whether the interval from gait instant ``g`` to ``g + 1`` lands a new footstep."""
