@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 TINY = ["--crowd-size", "8", "--position-error", "0", "--velocity-error", "0"]
 
 
+@pytest.mark.slow  # ~5 s: kept out of the fast subset (-m 'not slow'), in the full suite
 def test_cli_evaluate_report_and_resume_end_to_end(tmp_path, capsys):
     out = tmp_path / "results"
     args = ["evaluate", "-k", "2", *TINY, "--max-time", "6", "--out", str(out), "--workers", "2", "--no-progress"]
@@ -48,6 +49,7 @@ def test_cli_evaluate_report_and_resume_end_to_end(tmp_path, capsys):
     capsys.readouterr()
 
 
+@pytest.mark.slow  # ~5 s: kept out of the fast subset (-m 'not slow'), in the full suite
 def test_cli_policy_labels_name_the_rows(tmp_path, capsys):
     """``--policy NAME=SPEC`` names a policy in the results (the same episodes as unnamed)."""
     out = tmp_path / "named"

@@ -241,6 +241,7 @@ def test_keyboard_interrupt_then_resume_gives_the_uninterrupted_table(tmp_path):
     assert text.count("policy,preset") == 1 and len(text.splitlines()) == len(reference) + 1
 
 
+@pytest.mark.slow  # ~5 s: kept out of the fast subset (-m 'not slow'), in the full suite
 def test_killed_subprocess_run_resumes_to_the_same_table(tmp_path):
     scenarios = small_grid(4)
     reference = evaluate(POLICIES, scenarios, executor="serial", progress=False, runner=fake_runner)

@@ -210,6 +210,7 @@ def _regressions() -> list[tuple[LexProblem, np.ndarray, dict]]:
     return out
 
 
+@pytest.mark.slow  # ~5 s: kept out of the fast subset (-m 'not slow'), in the full suite
 def test_activeset_solves_the_paper_steps_that_once_reached_its_iteration_cap() -> None:
     """Two kernel defects, each seen on these problems: a blocking row dependent on the working
     rows while the updated null space had drifted from their basis (the same tiny step to the

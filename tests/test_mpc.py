@@ -262,6 +262,7 @@ def _sampled_ttd(controller, state, zones, tol=1e-4):
     return first, valid
 
 
+@pytest.mark.slow  # ~5 s: kept out of the fast subset (-m 'not slow'), in the full suite
 def test_ttd_plan_time_to_danger_not_below_passive_safety():
     """Paper eq. (23) on random states and crowds (at least 100, until 50 comparisons): the time
     to danger that MPC_TTD's plan reaches (the first instant whose collision constraint it

@@ -44,6 +44,7 @@ def _strict_json(text: str):
 # --- 1. Ctrl-C ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # ~5 s: kept out of the fast subset (-m 'not slow'), in the full suite
 def test_sigint_starts_no_new_episode_exits_fast_and_resume_completes(tmp_path):
     out = tmp_path / "run"
     script = textwrap.dedent(
