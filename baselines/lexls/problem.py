@@ -180,12 +180,9 @@ class Level:
         no check. ``A`` (m, n), ``lower``/``upper``/``weights`` (m,) float64, finite ``A`` and
         weights > 0, ``lower <= upper``. The arrays are made read-only. Gives the same level as
         the validating constructor (checked in tests/test_lexls.py), about 30x faster."""
-        lev = object.__new__(cls)
         for arr in (A, lower, upper, weights):
             arr.setflags(write=False)
-        # the fields set at once (what the frozen dataclass's object.__setattr__ does one by one)
-        lev.__dict__.update(A=A, lower=lower, upper=upper, weights=weights, name=name, _index=index)
-        return lev
+        return cls.trusted_views(A, lower, upper, weights, name, index)
 
     @classmethod
     def trusted_views(cls, A: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64],
@@ -193,6 +190,7 @@ class Level:
         """:meth:`trusted` for arrays that are already read-only (e.g. row slices of a read-only
         stack, as the MPC's build makes them): the same level, without the flag calls."""
         lev = object.__new__(cls)
+        # the fields set at once (what the frozen dataclass's object.__setattr__ does one by one)
         lev.__dict__.update(A=A, lower=lower, upper=upper, weights=weights, name=name, _index=index)
         return lev
 

@@ -221,6 +221,8 @@ class MPCModel:
         self._eye = eye  # the map of p onto P
         # com_maps' matrices per (layout.n, axis)
         self._map_matrices: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        # collision_rows' CoM maps (x, y) at instants 1..N and the settling tail, per layout.n
+        self._tail_maps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         # the rows that depend only on the gait pattern of the horizon (which instants stand on
         # which footstep, relative to the current one), never on the state: built once per
         # pattern (a bounded set: the initial double support, then a period of two steps) and
@@ -264,16 +266,13 @@ class MPCModel:
         return entry
 
     def _foot_terms(
-        self, state: RobotState, support: Support, layout: Layout, axis: int,
-        entry: dict[str, Any] | None = None,
+        self, state: RobotState, support: Support, layout: Layout, axis: int, entry: dict[str, Any]
     ) -> tuple[np.ndarray, np.ndarray]:
         """For instants 1..N: (selection (N, n) of the support centre's variable part, constant).
 
         The selection depends only on the gait pattern: built once per pattern (kept in ``entry``,
         the pattern's cache entry), read-only."""
         N = self.horizon
-        if entry is None:
-            entry = self._pattern(support)
         cached = entry.get(("feet", axis))
         if cached is None:
             base = max(support.first, 0)
@@ -400,49 +399,48 @@ class MPCModel:
         """(W): CoP in the support region (2), CoM in its box (3), step region (4).
 
         Without the standing double support in the horizon the rows depend only on the gait
-        pattern: built once per pattern (read-only), only the bounds each step."""
+        pattern: built once per pattern (read-only, :meth:`_walking_rows`), only the bounds each
+        step."""
         robot = self.robot
-        state, support, layout, maps, feet = terms.state, terms.support, terms.layout, terms.maps, terms.feet
-        n = layout.n
+        state, support, maps, feet = terms.state, terms.support, terms.maps, terms.feet
         hcop = robot.cop_half_size
         hcom = robot.com_half_size
         ds = support.foot[1:] == DOUBLE_SUPPORT
         standing = bool(ds.any())
-        entry = terms.pattern
-        cached = None if standing else entry.get("walking")
+        # (2) in the standing double support: the convex hull of both feet's CoP boxes
+        hull = _hull_of_boxes(state.feet, hcop) if standing else None
+        if hull is not None:
+            A = self._walking_rows(terms, ds, hull[0])
+        else:
+            A = terms.pattern.get("walking")
+            if A is None:
+                A = self._walking_rows(terms, ds, None)
+                A.setflags(write=False)
+                terms.pattern["walking"] = A
 
-        walk_A, walk_l, walk_u = [], [], []
+        walk_l, walk_u = [], []
         for a in (0, 1):
-            pm, pc = maps[a]["p"]
-            cm, cc = maps[a]["c"]
-            fs, fc = feet[a]
-            # (2) CoP in the support foot's box (single-foot instants), (3) CoM in the box around
-            # the support centre
-            rows = ~ds
-            if cached is None:
-                walk_A.append((pm[1:] - fs)[rows])
-                walk_A.append(cm[1:] - fs)
+            pc = maps[a]["p"][1]
+            cc = maps[a]["c"][1]
+            fc = feet[a][1]
             dp = fc - pc[1:]
             dc = fc - cc[1:]
+            # (2) CoP in the support foot's box (single-foot instants)
             if standing:
-                walk_l.append((dp - hcop[a])[rows])
-                walk_u.append((dp + hcop[a])[rows])
+                walk_l.append((dp - hcop[a])[~ds])
+                walk_u.append((dp + hcop[a])[~ds])
             else:  # every instant on one foot: no mask
                 walk_l.append(dp - hcop[a])
                 walk_u.append(dp + hcop[a])
+            # (3) CoM in the box around the support centre
             walk_l.append(dc - hcom[a])
             walk_u.append(dc + hcom[a])
-        if standing:
-            # (2) in the standing double support: the convex hull of both feet's CoP boxes
-            normals, offsets = _hull_of_boxes(state.feet, hcop)
+        if hull is not None:
+            normals, offsets = hull
             for k in np.nonzero(ds)[0] + 1:
-                rows = np.zeros((len(offsets), n))
                 const = np.zeros(len(offsets))
                 for a in (0, 1):
-                    pm, pc = maps[a]["p"]
-                    rows += normals[:, a : a + 1] * pm[k]
-                    const += normals[:, a] * pc[k]
-                walk_A.append(rows)
+                    const += normals[:, a] * maps[a]["p"][1][k]
                 walk_l.append(np.full(len(offsets), -np.inf))
                 walk_u.append(offsets - const)
         # (4) step region, footstep by footstep
@@ -451,32 +449,49 @@ class MPCModel:
             base = max(support.first, 0)
             known = self._known_foot(state, support)
             step_l, step_u = [], []
-            for m, j in enumerate(future.tolist()):
-                side = self.gait.side(j)
-                lat = robot.step_y if side == 0 else (-robot.step_y[1], -robot.step_y[0])
-                for a, bounds in ((0, robot.step_x), (1, lat)):
-                    offset = 0.0
-                    if cached is None:
-                        row = np.zeros(n)
-                        row[layout.step(a).start + m] = 1.0
-                    if j - 1 == base:
-                        offset = known[a]
-                    elif cached is None:
-                        row[layout.step(a).start + m - 1] = -1.0
-                    if cached is None:
-                        walk_A.append(row[None])
+            for j in future.tolist():
+                for a, bounds in ((0, robot.step_x), (1, self._lateral_step(j))):
+                    offset = known[a] if j - 1 == base else 0.0
                     step_l.append(bounds[0] + offset)
                     step_u.append(bounds[1] + offset)
             walk_l.append(np.array(step_l, dtype=np.float64))
             walk_u.append(np.array(step_u, dtype=np.float64))
-        if cached is None:
-            A = np.vstack(walk_A)
-            if not standing:
-                A.setflags(write=False)
-                entry["walking"] = A
-        else:
-            A = cached
         return Block(A, np.concatenate(walk_l), np.concatenate(walk_u))
+
+    def _lateral_step(self, j: int) -> tuple[float, float]:
+        """The lateral step region of footstep ``j`` relative to the previous one (mirrored for
+        the left foot)."""
+        y = self.robot.step_y
+        return y if self.gait.side(j) == 0 else (-y[1], -y[0])
+
+    def _walking_rows(self, terms: StepTerms, ds: np.ndarray, normals: np.ndarray | None) -> np.ndarray:
+        """The rows of block ``"walking"`` in the order of its bounds: per axis (2) at the
+        single-foot instants and (3); (2) at the standing double-support instants ``ds`` (the
+        hull's ``normals``, None without such instants); (4) per future footstep and axis."""
+        support, layout, maps, feet = terms.support, terms.layout, terms.maps, terms.feet
+        n = layout.n
+        rows_A = []
+        for a in (0, 1):
+            pm = maps[a]["p"][0]
+            cm = maps[a]["c"][0]
+            fs = feet[a][0]
+            rows_A.append((pm[1:] - fs)[~ds])
+            rows_A.append(cm[1:] - fs)
+        if normals is not None:
+            for k in np.nonzero(ds)[0] + 1:
+                rows = np.zeros((len(normals), n))
+                for a in (0, 1):
+                    rows += normals[:, a : a + 1] * maps[a]["p"][0][k]
+                rows_A.append(rows)
+        base = max(support.first, 0)
+        for m, j in enumerate(support.future.tolist()):
+            for a in (0, 1):
+                row = np.zeros(n)
+                row[layout.step(a).start + m] = 1.0
+                if j - 1 != base:
+                    row[layout.step(a).start + m - 1] = -1.0
+                rows_A.append(row[None])
+        return np.vstack(rows_A)
 
     @block("stop")
     def block_stop(self, terms: StepTerms) -> Block:
@@ -544,14 +559,14 @@ class MPCModel:
         # same element-wise arithmetic as one instant at a time)
         F = self.settle_decay
         # the matrices depend only on the layout: built once per layout.n, read-only
-        tail = self._map_matrices.get((terms.layout.n, -1))
+        tail = self._tail_maps.get(terms.layout.n)
         if tail is None:
             mx = np.concatenate([cmx[1 : N + 1], F[:, None] * cmx[N] + (1.0 - F)[:, None] * pmx[N]])
             my = np.concatenate([cmy[1 : N + 1], F[:, None] * cmy[N] + (1.0 - F)[:, None] * pmy[N]])
             mx.setflags(write=False)
             my.setflags(write=False)
-            tail = self._map_matrices[(terms.layout.n, -1)] = {"x": mx, "y": my}
-        mx, my = tail["x"], tail["y"]
+            tail = self._tail_maps[terms.layout.n] = (mx, my)
+        mx, my = tail
         kx = np.concatenate([ccx[1 : N + 1], F * ccx[N] + (1.0 - F) * pcx[N]])
         ky = np.concatenate([ccy[1 : N + 1], F * ccy[N] + (1.0 - F) * pcy[N]])
         A3 = normal[:, :, :1] * mx[:, None, :] + normal[:, :, 1:] * my[:, None, :]  # (N+J, P, n)
