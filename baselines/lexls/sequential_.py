@@ -98,6 +98,9 @@ class _State:
         self.hl = np.zeros(0)
         self.hu = np.zeros(0)
         self.violated = np.zeros(0, dtype=bool)  # kept rows violated when kept
+        # x = 0 and Z = I, nothing kept yet (the merged QP of the first level): the products
+        # with them are skipped
+        self.plain = not np.any(x0)
 
     @property
     def x(self) -> Array:
@@ -108,6 +111,7 @@ class _State:
     def x(self, value: Array) -> None:
         self._x = value
         self._hard = None
+        self.plain = False
 
     @property
     def widen(self) -> float:
@@ -143,6 +147,7 @@ class _State:
         r = int(np.sum(sv > rank_tol * max(float(sv[0]), 1e-300))) if sv.size else 0
         self.Z = vt[r:].T
         self._hard = None
+        self.plain = False
 
     def pin(self, rank_tol: float) -> bool:
         """Fix every kept row that was violated when kept (at its current value); False if none.
@@ -202,17 +207,21 @@ def _hard_qp(st: _State, A: Array, lo: Array, up: Array, P: Array, q: Array) -> 
         if np.all(ax >= lo - slack) and np.all(ax <= up + slack):
             return np.zeros(0)
         raise _Infeasible("the kept set is a single point outside these rows")
-    AZ = A @ st.Z
-    ax = A @ st.x
     is_eq = lo == up
     ne = ~is_eq
-    AZn, lo_n, up_n = AZ[ne], lo[ne] - ax[ne], up[ne] - ax[ne]
+    if st.plain and st.H.shape[0] == 0:  # x = 0, Z = I
+        AZ, ax = A, None
+        AZn, lo_n, up_n = A[ne], lo[ne], up[ne]
+    else:
+        AZ = A @ st.Z
+        ax = A @ st.x
+        AZn, lo_n, up_n = AZ[ne], lo[ne] - ax[ne], up[ne] - ax[ne]
     fl = np.isfinite(lo_n)
     fu = np.isfinite(up_n)
     Gh, gh = st.hard()
     # [equality rows; kept bands; these rows' lower bounds; their upper bounds (negated)]
     C = np.concatenate((AZ[is_eq], Gh, AZn[fl], -AZn[fu]))
-    b = np.concatenate((lo[is_eq] - ax[is_eq], gh, lo_n[fl], -up_n[fu]))
+    b = np.concatenate((lo[is_eq] - ax[is_eq] if ax is not None else lo[is_eq], gh, lo_n[fl], -up_n[fu]))
     y, _ = _qp(P, q, C, b, int(np.count_nonzero(is_eq)))
     return y
 
@@ -220,6 +229,11 @@ def _hard_qp(st: _State, A: Array, lo: Array, up: Array, P: Array, q: Array) -> 
 def _final_cost(st: _State, lev: Any, reg: float, w2: Array, N2: float) -> tuple[Array, Array]:
     """The last (equality) level plus ``reg N^2 ||x||^2`` as a QP cost in ``y`` (``w2`` its
     squared weights, ``N2`` its largest weighted squared row norm or 1: :func:`_norm2`)."""
+    if st.plain:  # x = 0, Z = I
+        A = lev.A
+        P = 2.0 * (A.T @ (w2[:, None] * A))
+        P[np.diag_indices_from(P)] += 2.0 * reg * N2
+        return P, -2.0 * A.T @ (w2 * lev.upper)
     AZ = lev.A @ st.Z
     res = lev.upper - lev.A @ st.x
     P = 2.0 * (AZ.T @ (w2[:, None] * AZ)) + 2.0 * reg * N2 * (st.Z.T @ st.Z)
@@ -229,7 +243,8 @@ def _final_cost(st: _State, lev: Any, reg: float, w2: Array, N2: float) -> tuple
 
 def _norm2(lev: Any, w2: Array) -> float:
     """The level's largest weighted squared row norm ``max w_i^2 |a_i|^2`` (1 if it is 0)."""
-    return float(np.max(w2 * np.sum(lev.A**2, axis=1), initial=0.0)) or 1.0
+    A = lev.A
+    return float(np.max(w2 * np.einsum("ij,ij->i", A, A), initial=0.0)) or 1.0
 
 
 def _ls_level(st: _State, lev: Any, opts: dict[str, Any],

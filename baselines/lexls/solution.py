@@ -7,7 +7,6 @@ that two backends can be compared on what they actually return.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from itertools import accumulate
 from typing import Any
 
 import numpy as np
@@ -72,14 +71,19 @@ def make_solution(problem: LexProblem, x: NDArray[np.float64], *, status: str, i
     x = np.array(x, dtype=np.float64, copy=True)
     x.setflags(write=False)
     levels = problem.levels
-    # each level's A x on its own (the same products as Level.violation), then the element-wise
-    # rest for all levels at once (the same values) and each level's sum of its own slice
-    ax = np.concatenate([lev.A @ x for lev in levels])
-    _, lower, upper, weights, _ = problem.stacked()  # the problem's own stack where it has one
+    # every level at once on the problem's stack (one product; its own where it has one), each
+    # level's violations a view of its rows and its norm a segment sum
+    A, lower, upper, weights, bp = problem.stacked()
+    if A.shape[0] == 0:
+        return LexSolution(x, tuple(np.zeros(0) for _ in levels), np.zeros(len(levels)), status,
+                           int(iterations), float(solve_time), backend, extras)
+    ax = A @ x
     v = ax - np.clip(ax, lower, upper)
     sq = (weights * v) ** 2
-    bounds = [0, *accumulate(lev.A.shape[0] for lev in levels)]
-    viols = tuple(v[a:b] for a, b in zip(bounds[:-1], bounds[1:]))
-    # np.add.reduce(., None) is what np.sum calls, without its Python wrapper
-    norms = np.array([float(np.add.reduce(sq[a:b], None)) for a, b in zip(bounds[:-1], bounds[1:])])
+    starts = [0, *(int(b) for b in bp[:-1])]
+    viols = tuple(v[a:b] for a, b in zip(starts, bp))
+    if all(a < b for a, b in zip(starts, bp)):
+        norms = np.add.reduceat(sq, starts)
+    else:  # a level without rows: reduceat would give it the next row's value
+        norms = np.array([float(np.add.reduce(sq[a:b], None)) for a, b in zip(starts, bp)])
     return LexSolution(x, viols, norms, status, int(iterations), float(solve_time), backend, extras)

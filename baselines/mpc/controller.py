@@ -22,6 +22,10 @@ from ttd_gym.robot.plant import RobotState
 from ttd_gym.validation import check_choice, check_nonnegative, check_positive
 from ttd_gym.zones import DangerZones
 
+#: the squared violation of every level but the last below which a step's next solve tries the
+#: merged QP first again (MPCController._activeset_start)
+_MERGED_AGAIN = 1e-16
+
 __all__ = ["CURB_MODES", "MPCController", "RETRY_OPTIONS"]
 
 #: What block ``"curb"`` bounds (MPC_TTD_CURB): the CoM's speed towards each person whose collision
@@ -148,6 +152,10 @@ class MPCController:
         self._plan = None
         self._age = 0
         self._x_prev: np.ndarray | None = None
+        # the last answer's instant (support, layout), to carry it to the next one (MPCModel.shift)
+        self._prev_at: tuple[Support, Any] | None = None
+        # whether the last answer was the merged QP's (every level but the last met)
+        self._prev_merged = True
 
     @property
     def model(self) -> MPCModel:
@@ -254,6 +262,26 @@ class MPCController:
             problem = LexProblem.trusted(tuple(levels))
         return problem, index, support, layout
 
+    def _activeset_start(self, support: Support, layout: Any, n: int) -> tuple[np.ndarray | None, dict[str, Any]]:
+        """The activeset backend's starting point and options at this instant.
+
+        It starts from the last answer carried forward to this instant (``MPCModel.shift``: the
+        CoP plan one interval on, the footsteps by their index), so that its iterations are the
+        rows whose status changed; the last answer as it was where it cannot be carried (the
+        same number of variables), else from zero. Unless the solver options say otherwise, it
+        tries the merged QP first only where the last answer was the merged QP's: a step whose
+        collision levels could not all be met is mostly followed by another (87 % of `fine`
+        MPC_TTD steps with the paper's errors), and the failed QP cost ~0.45 ms each time."""
+        warm = None
+        if self._x_prev is not None and self._prev_at is not None:
+            warm = self.model.shift(self._x_prev, self._prev_at[0], self._prev_at[1], support, layout)
+            if warm is None and self._x_prev.shape == (n,):
+                warm = self._x_prev
+        options = self.solver_options
+        if not self._prev_merged and "merged_first" not in options:
+            options = {**options, "merged_first": False}
+        return warm, options
+
     def step(
         self, state: RobotState, zones: DangerZones, reference_velocity: np.ndarray
     ) -> ControlStep:
@@ -271,9 +299,10 @@ class MPCController:
         try:
             # the activeset backend starts from the previous step's answer (its iterations are
             # the rows whose status changed); the other backends are called as they always were
-            warm = self._x_prev if (self.solver == "activeset" and self._x_prev is not None
-                                    and self._x_prev.shape == (problem.n,)) else None
-            solution = solve(problem, backend=self.solver, x0=warm, **self.solver_options)
+            warm, options = None, self.solver_options
+            if self.solver == "activeset":
+                warm, options = self._activeset_start(support, layout, problem.n)
+            solution = solve(problem, backend=self.solver, x0=warm, **options)
             status = solution.status
         except LexError as error:
             status = f"failed: {error}"
@@ -288,6 +317,12 @@ class MPCController:
                 violations[:] = np.nan
         if solution is not None:
             self._x_prev = solution.x
+            self._prev_at = (support, layout)
+            # (an answer that met every level but the last, to rounding, would have been the
+            # merged QP's: try that first again)
+            norms = solution.violation_norms
+            self._prev_merged = bool(solution.extras.get("merged", True)) or bool(
+                np.all(norms[:-1] <= _MERGED_AGAIN))
             violations[index] = solution.violation_norms
             first = solution.violations[0] if index and index[0] == 0 else np.zeros(0)
             worst = float(np.max(np.abs(first))) if first.size else 0.0

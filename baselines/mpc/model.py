@@ -694,6 +694,44 @@ class MPCModel:
         return Block(A, b, b.copy(), weights)
 
     # ------------------------------------------------------------------ decoding
+    def shift(self, x: np.ndarray, support: Support, layout: Layout, new_support: Support,
+              new_layout: Layout) -> np.ndarray | None:
+        """The answer ``x`` of an earlier instant (``support``, ``layout``) carried to the instant
+        of ``new_support`` and ``new_layout``: a solver's starting point, not a plan.
+
+        The CoP sequence moves forward by the instants that passed (its last value repeated) and
+        each future footstep keeps its value under its absolute index (a footstep beyond the old
+        horizon continues the old plan's last stride; with none planned before, the new ones start
+        where the old CoP sequence ends). None when the instants do not follow (an earlier
+        instant, or a horizon or more apart)."""
+        d = int(new_support.g0) - int(support.g0)
+        N = self.horizon
+        if d < 0 or d >= N or x.shape != (layout.n,):
+            return None
+        out = np.empty(new_layout.n)
+        for a in (0, 1):
+            old = x[layout.cop(a)]
+            new = out[new_layout.cop(a)]
+            new[:N - d] = old[d:]
+            new[N - d:] = old[-1]
+        old_future = support.future
+        new_future = new_support.future
+        for a in (0, 1):
+            old = x[layout.step(a)]
+            new = out[new_layout.step(a)]
+            if old.size == 0:  # no footstep planned before: where the old CoP plan ends
+                new[:] = x[layout.cop(a)][-1]
+                continue
+            last = old[-1]
+            stride = old[-1] - old[-2] if old.size >= 2 else 0.0
+            for j, index in enumerate(new_future):
+                k = int(index) - int(old_future[0])
+                if k < old.size:
+                    new[j] = old[max(k, 0)]
+                else:
+                    new[j] = last + stride * (k - old.size + 1)
+        return out
+
     def decode(self, x: np.ndarray, state: RobotState, support: Support, layout: Layout) -> Plan:
         """The plan given by the solution ``x``."""
         N = self.horizon
