@@ -484,18 +484,22 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 r = np.empty(rows)
                 t = 0
                 xn = np.sqrt(np.dot(x, x))
+                mn2 = 0.0  # the model's squared Frobenius norm (from the rows' norms)
                 for i in range(mk):
                     if vst[i] != 0:
                         tgt = lol[i] if vst[i] < 0 else upl[i]
-                        M[t] = w[s0 + i] * Al[i]
-                        r[t] = w[s0 + i] * (axl[i] - tgt)
-                        floor += (1e-15 * w[s0 + i] * (rnorm[s0 + i] * xn + abs(tgt) + 1.0)) ** 2
+                        wi = w[s0 + i]
+                        M[t] = wi * Al[i]
+                        r[t] = wi * (axl[i] - tgt)
+                        floor += (1e-15 * wi * (rnorm[s0 + i] * xn + abs(tgt) + 1.0)) ** 2
+                        mn2 += (wi * rnorm[s0 + i]) ** 2
                         t += 1
                 for q in range(nreg):
                     M[t] = 0.0
                     M[t, q] = sreg
                     r[t] = sreg * x[q]
                     t += 1
+                mn2 += nreg * sreg * sreg
                 g = M.T @ r
                 rr = np.dot(r, r)
                 # the model's minimiser in the working rows' null space, p = Z u (the
@@ -506,7 +510,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     zfresh = True
                 if Z.shape[1] > 0:
                     u = _model_step(np.ascontiguousarray(M[:nv]) @ Z, r[:nv], sreg * sreg,
-                                    Z.T @ x, rcond, np.sqrt(np.sum(M * M)), gram_tol)
+                                    Z.T @ x, rcond, np.sqrt(mn2), gram_tol)
                     p = Z @ u
                     res = r + M @ p
                     pred = rr - np.dot(res, res)
@@ -518,17 +522,21 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 a_hi = np.inf
                 block = -1
                 bside = 0
-                for i in range(m):
-                    if not kept[i] or inW[i]:
+                # the kept rows are the upper levels' rows, A[:s0]: two products for all
+                Ak = A[:s0]
+                Akp = Ak @ p
+                Akx = Ak @ x
+                for i in range(s0):
+                    if inW[i]:
                         continue
-                    sp = np.dot(A[i], p)
+                    sp = Akp[i]
                     thr = 10.0 * rank_tol * rnorm[i] * pn
                     if sp < -thr and klo[i] > -np.inf:
-                        a = max((klo[i] - np.dot(A[i], x)) / sp, 0.0)
+                        a = max((klo[i] - Akx[i]) / sp, 0.0)
                         if a < a_hi:
                             a_hi, block, bside = a, i, -1
                     elif sp > thr and khi[i] < np.inf:
-                        a = max((khi[i] - np.dot(A[i], x)) / sp, 0.0)
+                        a = max((khi[i] - Akx[i]) / sp, 0.0)
                         if a < a_hi:
                             a_hi, block, bside = a, i, 1
                 sl = Al @ p
