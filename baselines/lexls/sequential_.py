@@ -243,8 +243,7 @@ def _final_cost(st: _State, lev: Any, reg: float, w2: Array, N2: float) -> tuple
 
 def _norm2(lev: Any, w2: Array) -> float:
     """The level's largest weighted squared row norm ``max w_i^2 |a_i|^2`` (1 if it is 0)."""
-    A = lev.A
-    return float(np.max(w2 * np.einsum("ij,ij->i", A, A), initial=0.0)) or 1.0
+    return float(np.max(w2 * np.sum(lev.A**2, axis=1), initial=0.0)) or 1.0
 
 
 def _ls_level(st: _State, lev: Any, opts: dict[str, Any],
