@@ -100,7 +100,7 @@ class _State:
         self.violated = np.zeros(0, dtype=bool)  # kept rows violated when kept
         # x = 0 and Z = I, nothing kept yet (the merged QP of the first level): the products
         # with them are skipped
-        self.plain = not np.any(x0)
+        self.plain = not x0.any()
 
     @property
     def x(self) -> Array:
@@ -232,7 +232,7 @@ def _final_cost(st: _State, lev: Any, reg: float, w2: Array, N2: float) -> tuple
     if st.plain:  # x = 0, Z = I
         A = lev.A
         P = 2.0 * (A.T @ (w2[:, None] * A))
-        P[np.diag_indices_from(P)] += 2.0 * reg * N2
+        P.flat[:: P.shape[0] + 1] += 2.0 * reg * N2  # the diagonal
         return P, -2.0 * A.T @ (w2 * lev.upper)
     AZ = lev.A @ st.Z
     res = lev.upper - lev.A @ st.x

@@ -80,10 +80,12 @@ def make_solution(problem: LexProblem, x: NDArray[np.float64], *, status: str, i
     ax = A @ x
     v = ax - np.clip(ax, lower, upper)
     sq = (weights * v) ** 2
-    starts = [0, *(int(b) for b in bp[:-1])]
-    viols = tuple(v[a:b] for a, b in zip(starts, bp, strict=True))
-    if all(a < b for a, b in zip(starts, bp, strict=True)):
+    stops = bp.tolist()
+    starts = [0, *stops[:-1]]
+    pairs = tuple(zip(starts, stops, strict=True))
+    viols = tuple(v[a:b] for a, b in pairs)
+    if all(a < b for a, b in pairs):
         norms = np.add.reduceat(sq, starts)
     else:  # a level without rows: reduceat would give it the next row's value
-        norms = np.array([float(np.add.reduce(sq[a:b], None)) for a, b in zip(starts, bp, strict=True)])
+        norms = np.array([float(np.add.reduce(sq[a:b], None)) for a, b in pairs])
     return LexSolution(x, viols, norms, status, int(iterations), float(solve_time), backend, extras)
