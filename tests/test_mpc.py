@@ -389,3 +389,76 @@ def test_decode_reuses_the_instants_maps_only_for_the_same_state():
     for state in (s0, s1):  # s0: the maps of the build; s1: another state, its own maps
         a, b = model.decode(x, state, support, layout), fresh.decode(x, state, support, layout)
         assert a.com.tobytes() == b.com.tobytes() and a.cop.tobytes() == b.cop.tobytes()
+
+
+@pytest.mark.parametrize("preset_name", ["fine", "paper"])
+def test_shift_carries_an_answer_one_interval_on(preset_name):
+    """MPCModel.shift (the activeset backend's starting point): the CoP plan moves on by the
+    instants that passed, its last value repeated; each footstep keeps its value under its
+    absolute index, a footstep new to the horizon continues the last stride; None where the
+    instants do not follow."""
+    model = MPCModel(RobotConfig(), preset(preset_name))
+    N = model.horizon
+    shifted_feet = 0
+    for g in range(0, 30):
+        old_s, new_s = model.gait.support(g, N), model.gait.support(g + 1, N)
+        old_l, new_l = model.layout(old_s), model.layout(new_s)
+        x = np.arange(old_l.n, dtype=float) + 0.5
+        y = model.shift(x, old_s, old_l, new_s, new_l)
+        assert y.shape == (new_l.n,)
+        for a in (0, 1):
+            old_p, new_p = x[old_l.cop(a)], y[new_l.cop(a)]
+            np.testing.assert_array_equal(new_p[:N - 1], old_p[1:])
+            assert new_p[-1] == old_p[-1]
+            old_f, new_f = x[old_l.step(a)], y[new_l.step(a)]
+            for j, index in enumerate(new_s.future):
+                k = int(index) - int(old_s.future[0]) if old_s.future.size else None
+                if k is None:  # nothing planned before: where the old CoP plan ends
+                    assert new_f[j] == old_p[-1]
+                elif k < old_f.size:
+                    assert new_f[j] == old_f[k]
+                else:
+                    stride = old_f[-1] - old_f[-2] if old_f.size >= 2 else 0.0
+                    assert new_f[j] == pytest.approx(old_f[-1] + stride * (k - old_f.size + 1))
+            shifted_feet += int(new_s.first > old_s.first)
+        # the same instant: unchanged; an earlier one, a horizon apart, or a wrong size: None
+        np.testing.assert_array_equal(model.shift(x, old_s, old_l, old_s, old_l), x)
+        assert model.shift(x, new_s, new_l, old_s, old_l) is None
+        assert model.shift(x, old_s, old_l, model.gait.support(g + N, N), model.layout(model.gait.support(g + N, N))) is None
+        assert model.shift(x[:-1], old_s, old_l, new_s, new_l) is None
+    assert shifted_feet > 0  # the walk crossed footsteps
+
+
+def test_activeset_start_skips_the_merged_qp_only_after_a_step_that_needed_the_kernel(monkeypatch):
+    """Where the last answer was not the merged QP's (a collision level could not be met), the
+    next solve is told to skip that QP; a user's own merged_first is never overridden; the
+    starting point is the last answer carried on (MPCModel.shift)."""
+    import baselines.mpc.controller as controller_module
+
+    calls = []
+    real = controller_module.solve
+
+    def recording(problem, backend, x0=None, **options):
+        solution = real(problem, backend=backend, x0=x0, **options)
+        calls.append((options.get("merged_first", True), x0, solution))
+        return solution
+
+    monkeypatch.setattr(controller_module, "solve", recording)
+    rng = np.random.default_rng(3)
+    pos = np.stack([rng.uniform(1.5, 4.0, 16), rng.uniform(-1.0, 1.0, 16)], axis=1)
+    vel = np.stack([np.full(16, -0.5), rng.uniform(-0.1, 0.1, 16)], axis=1)
+    perception = PerceptionConfig(position_error=0.15, velocity_error=0.05)
+    closed_loop(mpc_ttd(), "fine", crowd=Crowd.from_people(pos, vel), seconds=4.0,
+                perception=perception, seed=1, stop_at_contact=False)
+    assert calls[0][1] is None  # the first step starts from zero
+    skipped = 0
+    for (_, _, before), (merged_first, x0, _) in zip(calls[:-1], calls[1:], strict=True):
+        kernel = not before.extras["merged"] and not np.all(before.violation_norms[:-1] <= 1e-16)
+        assert merged_first == (not kernel)
+        assert x0 is not None
+        skipped += kernel
+    assert skipped > 0  # the crowd made some collision levels infeasible
+    calls.clear()
+    closed_loop(mpc_ttd(solver_options={"merged_first": True}), "fine", crowd=Crowd.from_people(pos, vel),
+                seconds=4.0, perception=perception, seed=1, stop_at_contact=False)
+    assert all(merged_first for merged_first, _, _ in calls)
