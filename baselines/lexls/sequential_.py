@@ -98,8 +98,8 @@ class _State:
         self.hl = np.zeros(0)
         self.hu = np.zeros(0)
         self.violated = np.zeros(0, dtype=bool)  # kept rows violated when kept
-        # x = 0 and Z = I, nothing kept yet (the merged QP of the first level): the products
-        # with them are skipped
+        # x = 0 and Z = I (until x is set or a row fixed: the merged QP of the first level):
+        # the products with them are skipped
         self.plain = not x0.any()
 
     @property
@@ -209,7 +209,7 @@ def _hard_qp(st: _State, A: Array, lo: Array, up: Array, P: Array, q: Array) -> 
         raise _Infeasible("the kept set is a single point outside these rows")
     is_eq = lo == up
     ne = ~is_eq
-    if st.plain and st.H.shape[0] == 0:  # x = 0, Z = I
+    if st.plain:  # x = 0, Z = I
         AZ, ax = A, None
         AZn, lo_n, up_n = A[ne], lo[ne], up[ne]
     else:

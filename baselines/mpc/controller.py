@@ -22,11 +22,11 @@ from ttd_gym.robot.plant import RobotState
 from ttd_gym.validation import check_choice, check_nonnegative, check_positive
 from ttd_gym.zones import DangerZones
 
+__all__ = ["CURB_MODES", "MPCController", "RETRY_OPTIONS"]
+
 #: the squared violation of every level but the last below which a step's next solve tries the
 #: merged QP first again (MPCController._activeset_start)
 _MERGED_AGAIN = 1e-16
-
-__all__ = ["CURB_MODES", "MPCController", "RETRY_OPTIONS"]
 
 #: What block ``"curb"`` bounds (MPC_TTD_CURB): the CoM's speed towards each person whose collision
 #: row is unmet, the closing speed with that person, both components of the CoM's velocity, or the
@@ -297,8 +297,8 @@ class MPCController:
         solution = None
         retried = False
         try:
-            # the activeset backend starts from the previous step's answer (its iterations are
-            # the rows whose status changed); the other backends are called as they always were
+            # the activeset backend starts from the last answer carried on (_activeset_start);
+            # the other backends are called as they always were
             warm, options = None, self.solver_options
             if self.solver == "activeset":
                 warm, options = self._activeset_start(support, layout, problem.n)
