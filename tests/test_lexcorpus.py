@@ -184,6 +184,31 @@ def test_activeset_warm_start_reaches_the_same_optimum(corpus) -> None:
         np.testing.assert_allclose(warm.violation_norms, cold.violation_norms, rtol=1e-6, atol=1e-8)
 
 
+def test_activeset_restarts_from_zero_where_its_warm_start_cycles() -> None:
+    """A `fine` MPC_TTD problem (recorded from results/fine's scenario
+    z24-p0.150-v0.000-k0035, the MPC's carried answer as x0) on which the method started from
+    that answer reaches its iteration cap; the backend then solves it once more from 0, and
+    that answer is certified."""
+    from baselines.lexls import activeset_, sequential_
+
+    data = np.load(os.path.join(os.path.dirname(__file__), "data", "activeset_warm_cycle.npz"))
+    problem = LexProblem.from_stacked(data["A"], data["lower"], data["upper"], data["weights"],
+                                      data["bp"], [str(n) for n in data["names"]])
+    x0 = data["x0"]
+    assert sequential_.merged_attempt(problem, 1e-10, sequential_.OPTIONS["widen"]) is None
+    kern = activeset_._compiled()
+    o = activeset_.OPTIONS
+    starts = np.concatenate([[0], data["bp"]]).astype(np.int64)
+    args = (np.array(data["A"]), np.array(data["lower"]), np.array(data["upper"]),
+            np.array(data["weights"]), starts)
+    tail = (o["reg"], o["rank_tol"], o["rcond"], o["dual_tol"], o["decrease_tol"], o["max_iter"], o["gram_tol"])
+    assert kern.solve(*args, np.array(x0), *tail)[1] == kern.MAX_ITER  # the cycle, from x0
+    sol = solve(problem, backend="activeset", x0=x0, merged_first=False)
+    assert sol.extras["restarted"]
+    assert all(c.ok for c in certify(problem, sol.x))
+    assert not solve(problem, backend="activeset", merged_first=False).extras["restarted"]
+
+
 def test_activeset_rejects_bad_options_by_name(corpus) -> None:
     from baselines.lexls import ProblemError
 

@@ -104,7 +104,8 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     the model's step is solved by the pivoted QR, ``merged_first`` whether to try the sequential backend's
     merged QP first (every level but the last met at once: then that QP's point is the answer,
     the same bits as the sequential backend's; else the active-set method runs). ``x0`` is the
-    active-set method's starting point (default 0).
+    active-set method's starting point (default 0); where the method reaches its iteration cap
+    from ``x0``, it runs once more from 0 (``extras["restarted"]``).
 
     Raises
     ------
@@ -135,11 +136,21 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     x_start = np.zeros(problem.n) if x0 is None else np.array(x0, dtype=np.float64)
     # (a problem's own stack is read-only: numba would compile a second specialisation for it)
     A = A if A.flags.writeable and A.flags.c_contiguous and A.dtype == np.float64 else np.array(A, np.float64, order="C")
-    x, code, at, iters, widened = kern.solve(A, np.array(lo), np.array(up), np.array(w), starts,
-                               x_start, float(options["reg"]), float(options["rank_tol"]),
-                               float(options["rcond"]), float(options["dual_tol"]),
-                               float(options["decrease_tol"]), int(options["max_iter"]),
-                               float(options["gram_tol"]))
+    def run(start: Array) -> tuple:
+        return kern.solve(A, np.array(lo), np.array(up), np.array(w), starts, start,
+                          float(options["reg"]), float(options["rank_tol"]),
+                          float(options["rcond"]), float(options["dual_tol"]),
+                          float(options["decrease_tol"]), int(options["max_iter"]),
+                          float(options["gram_tol"]))
+
+    x, code, at, iters, widened = run(x_start)
+    restarted = False
+    if code != kern.OK and x0 is not None:
+        # a warm start can lead the method into a cycle that a start from 0 avoids (10 of
+        # 819 143 `fine` protocol steps hit the cap from the MPC's carried answer; each solved
+        # from 0): once more from 0 before giving up
+        x, code, at, iters, widened = run(np.zeros(problem.n))
+        restarted = True
     if code != kern.OK:
         lev = problem.levels[at]
         why = "reached its iteration cap" if code == kern.MAX_ITER else "produced a non-finite point"
@@ -148,4 +159,4 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     return make_solution(problem, x, status="optimal", iterations=int(iters.sum()),
                          solve_time=time.perf_counter() - t0, backend="activeset",
                          extras={"merged": False, "level_iterations": tuple(int(i) for i in iters),
-                                 "widened": int(widened)})
+                                 "widened": int(widened), "restarted": restarted})
