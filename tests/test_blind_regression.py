@@ -220,7 +220,7 @@ HELDOUT_ACTIVESET = ROOT / "results" / "rl" / "heldout_activeset" / "episodes.cs
 
 @pytest.mark.skipif(not HELDOUT_ACTIVESET.exists(), reason="results/rl/heldout_activeset is not in this checkout")
 @pytest.mark.parametrize("scenario", [
-    "z32-p0.150-v0.050-k0010-s5e153091d88354b8",  # made at 37ef91d
+    "z32-p0.150-v0.050-k0010-s5e153091d88354b8",  # made at 25b135a (first at 37ef91d)
     "z24-p0.150-v0.000-k0010-s3380cbda1650364a",
 ])
 def test_committed_heldout_rows_of_the_5m_layer_are_reproduced(scenario):
