@@ -104,8 +104,8 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     the model's step is solved by the pivoted QR, ``merged_first`` whether to try the sequential backend's
     merged QP first (every level but the last met at once: then that QP's point is the answer,
     the same bits as the sequential backend's; else the active-set method runs). ``x0`` is the
-    active-set method's starting point (default 0); where the method reaches its iteration cap
-    from ``x0``, it runs once more from 0 (``extras["restarted"]``).
+    active-set method's starting point (default 0); where the method fails from ``x0`` (its
+    iteration cap, or a non-finite point), it runs once more from 0 (``extras["restarted"]``).
 
     Raises
     ------
@@ -147,8 +147,8 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     restarted = False
     if code != kern.OK and x0 is not None:
         # a warm start can lead the method into a cycle that a start from 0 avoids (10 of
-        # 819 143 `fine` protocol steps hit the cap from the MPC's carried answer; each solved
-        # from 0): once more from 0 before giving up
+        # 819 143 `fine` protocol steps hit the cap from the MPC's carried answer; with this,
+        # 2 steps of those episodes still do): once more from 0 before giving up
         x, code, at, iters, widened = run(np.zeros(problem.n))
         restarted = True
     if code != kern.OK:
