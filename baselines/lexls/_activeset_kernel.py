@@ -215,7 +215,8 @@ def _add(Qr: Array, Rr: Array, W: NDArray[np.int64], k: int, inW: NDArray[np.boo
 def _chol(G: Array, tol: float, floor: float) -> bool:
     """In-place Cholesky factor (lower) of the symmetric ``G``; False if a pivot falls below
     ``tol`` times the largest diagonal entry or below ``floor`` (then the caller solves by the
-    pivoted QR instead)."""
+    pivoted QR instead). (Four rows of a column at a time: independent sums, each in the same
+    order as one at a time, so the same bits, without waiting on one sum's rounding chain.)"""
     q = G.shape[0]
     dmax = 0.0
     for i in range(q):
@@ -230,11 +231,29 @@ def _chol(G: Array, tol: float, floor: float) -> bool:
             return False
         d = np.sqrt(d)
         G[j, j] = d
-        for i in range(j + 1, q):
+        i = j + 1
+        while i + 3 < q:
+            v0 = G[i, j]
+            v1 = G[i + 1, j]
+            v2 = G[i + 2, j]
+            v3 = G[i + 3, j]
+            for t in range(j):
+                gj = G[j, t]
+                v0 -= G[i, t] * gj
+                v1 -= G[i + 1, t] * gj
+                v2 -= G[i + 2, t] * gj
+                v3 -= G[i + 3, t] * gj
+            G[i, j] = v0 / d
+            G[i + 1, j] = v1 / d
+            G[i + 2, j] = v2 / d
+            G[i + 3, j] = v3 / d
+            i += 4
+        while i < q:
             v = G[i, j]
             for t in range(j):
                 v -= G[i, t] * G[j, t]
             G[i, j] = v / d
+            i += 1
     return True
 
 
@@ -313,16 +332,18 @@ def _qrcp_solve(B: Array, r: Array, cut: float) -> Array:
     """A minimiser ``u`` of ``||B u + r||^2`` by Householder QR with column pivoting, the rank
     cut where the next pivot's column norm falls to ``cut``: the basic solution (the free
     columns' entries zero), which never inverts the directions below the cut. Several times
-    cheaper than an SVD of the same matrix, and as rank-revealing for this use."""
+    cheaper than an SVD of the same matrix, and as rank-revealing for this use. (The columns
+    are kept as rows of ``R^T``, contiguous, and each reflection is applied to four columns at
+    a time: independent sums, each in the order of one at a time, so the same bits.)"""
     m, q = B.shape
-    R = B.copy()
+    Rt = np.ascontiguousarray(B.T)  # Rt[t, i] = R[i, t]
     b = -r.copy()
     perm = np.arange(q)
     cn = np.zeros(q)
     for j in range(q):
         acc = 0.0
         for i in range(m):
-            acc += R[i, j] * R[i, j]
+            acc += Rt[j, i] * Rt[j, i]
         cn[j] = acc
     rank = 0
     v = np.empty(m)
@@ -333,9 +354,9 @@ def _qrcp_solve(B: Array, r: Array, cut: float) -> Array:
                 best = t
         if best != j:
             for i in range(m):
-                tmp = R[i, j]
-                R[i, j] = R[i, best]
-                R[i, best] = tmp
+                tmp = Rt[j, i]
+                Rt[j, i] = Rt[best, i]
+                Rt[best, i] = tmp
             tmp2 = perm[j]
             perm[j] = perm[best]
             perm[best] = tmp2
@@ -344,47 +365,100 @@ def _qrcp_solve(B: Array, r: Array, cut: float) -> Array:
             cn[best] = tmp
         nrm = 0.0
         for i in range(j, m):
-            nrm += R[i, j] * R[i, j]
+            nrm += Rt[j, i] * Rt[j, i]
         nrm = np.sqrt(nrm)
         if not nrm > cut:
             break
-        alpha = -nrm if R[j, j] >= 0.0 else nrm
+        alpha = -nrm if Rt[j, j] >= 0.0 else nrm
         vv = 0.0
         for i in range(j, m):
-            v[i] = R[i, j]
+            v[i] = Rt[j, i]
         v[j] -= alpha
         for i in range(j, m):
             vv += v[i] * v[i]
-        R[j, j] = alpha
+        Rt[j, j] = alpha
         for i in range(j + 1, m):
-            R[i, j] = 0.0
+            Rt[j, i] = 0.0
         if vv > 0.0:
             f = 2.0 / vv
-            for t in range(j + 1, q):
-                d = 0.0
-                for i in range(j, m):
-                    d += v[i] * R[i, t]
-                d *= f
-                for i in range(j, m):
-                    R[i, t] -= d * v[i]
             d = 0.0
             for i in range(j, m):
                 d += v[i] * b[i]
             d *= f
             for i in range(j, m):
                 b[i] -= d * v[i]
-        for t in range(j + 1, q):  # the remaining columns' norms below row j, recomputed
-            acc = 0.0
-            for i in range(j + 1, m):
-                acc += R[i, t] * R[i, t]
-            cn[t] = acc
+            # each remaining column: the reflection, then its norm below row j (the same
+            # sums, in the same order, fused into one pass; four columns at a time)
+            vj = v[j]
+            t = j + 1
+            while t + 3 < q:
+                d0 = 0.0
+                d1 = 0.0
+                d2 = 0.0
+                d3 = 0.0
+                for i in range(j, m):
+                    vi = v[i]
+                    d0 += vi * Rt[t, i]
+                    d1 += vi * Rt[t + 1, i]
+                    d2 += vi * Rt[t + 2, i]
+                    d3 += vi * Rt[t + 3, i]
+                d0 *= f
+                d1 *= f
+                d2 *= f
+                d3 *= f
+                Rt[t, j] -= d0 * vj
+                Rt[t + 1, j] -= d1 * vj
+                Rt[t + 2, j] -= d2 * vj
+                Rt[t + 3, j] -= d3 * vj
+                a0 = 0.0
+                a1 = 0.0
+                a2 = 0.0
+                a3 = 0.0
+                for i in range(j + 1, m):
+                    vi = v[i]
+                    y0 = Rt[t, i] - d0 * vi
+                    y1 = Rt[t + 1, i] - d1 * vi
+                    y2 = Rt[t + 2, i] - d2 * vi
+                    y3 = Rt[t + 3, i] - d3 * vi
+                    Rt[t, i] = y0
+                    Rt[t + 1, i] = y1
+                    Rt[t + 2, i] = y2
+                    Rt[t + 3, i] = y3
+                    a0 += y0 * y0
+                    a1 += y1 * y1
+                    a2 += y2 * y2
+                    a3 += y3 * y3
+                cn[t] = a0
+                cn[t + 1] = a1
+                cn[t + 2] = a2
+                cn[t + 3] = a3
+                t += 4
+            while t < q:
+                d = 0.0
+                for i in range(j, m):
+                    d += v[i] * Rt[t, i]
+                d *= f
+                Rt[t, j] -= d * vj
+                acc = 0.0
+                for i in range(j + 1, m):
+                    y = Rt[t, i] - d * v[i]
+                    Rt[t, i] = y
+                    acc += y * y
+                cn[t] = acc
+                t += 1
+        else:  # no reflection: the remaining columns' norms below row j
+            for t in range(j + 1, q):
+                acc = 0.0
+                for i in range(j + 1, m):
+                    acc += Rt[t, i] * Rt[t, i]
+                cn[t] = acc
         rank = j + 1
     ub = np.zeros(rank)
     for i in range(rank - 1, -1, -1):
         acc = b[i]
         for t in range(i + 1, rank):
-            acc -= R[i, t] * ub[t]
-        ub[i] = acc / R[i, i]
+            acc -= Rt[t, i] * ub[t]
+        ub[i] = acc / Rt[i, i]
     u = np.zeros(q)
     for i in range(rank):
         u[perm[i]] = ub[i]
