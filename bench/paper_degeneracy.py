@@ -27,7 +27,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from lexcorpus import load  # noqa: E402
 
 from baselines.lexls import LexError, solve  # noqa: E402
-from baselines.lexls.check import certify  # noqa: E402
+from baselines.lexls.check import certify, near_null  # noqa: E402
 
 
 def variable_names(n: int, horizon: int = 16) -> list[str]:
@@ -37,27 +37,18 @@ def variable_names(n: int, horizon: int = 16) -> list[str]:
             + [f"s{m + 1}{'xy'[a]}" for a in (0, 1) for m in range(steps)])
 
 
-def near_null(problem, x: np.ndarray, k: int) -> tuple[int, int, list[tuple[float, str, str]]]:
-    """(rank at 1e-5, active rows, [(relative singular value, variable, variable)]) of the
-    active rows of levels ``0..k-1`` at ``x``."""
-    rows = []
+def describe(problem, x: np.ndarray, k: int) -> tuple[int, list[tuple[float, str, str]]]:
+    """(active rows of levels ``0..k-1`` at ``x``, [(relative singular value, variable,
+    variable)]) from :func:`baselines.lexls.check.near_null`, the variables by name."""
+    names = variable_names(problem.n)
+    active = 0
     for lev in problem.levels[:k]:
         ax = lev.A @ x
         tol = 1e-9 * (1.0 + np.abs(ax))
-        active = ((np.abs(ax - lev.lower) <= tol) | (np.abs(ax - lev.upper) <= tol)
-                  | (ax < lev.lower) | (ax > lev.upper))
-        rows.append((lev.A * lev.weights[:, None])[active])
-    R = np.vstack(rows) if rows else np.zeros((0, problem.n))
-    if R.shape[0] == 0:
-        return 0, 0, []
-    _u, s, vt = np.linalg.svd(R)
-    names = variable_names(problem.n)
-    small = []
-    for j in range(len(s)):
-        if 1e-12 * s[0] < s[j] < 1e-5 * s[0]:
-            a, b = np.argsort(-np.abs(vt[j]))[:2]
-            small.append((float(s[j] / s[0]), names[a], names[b]))
-    return int(np.sum(s > 1e-5 * s[0])), R.shape[0], small
+        active += int(np.sum((np.abs(ax - lev.lower) <= tol) | (np.abs(ax - lev.upper) <= tol)
+                             | (ax < lev.lower) | (ax > lev.upper)))
+    return active, [(d.sigma, names[d.variables[0]], names[d.variables[1]])
+                    for d in near_null(problem, x, k)]
 
 
 def main() -> None:
@@ -86,7 +77,7 @@ def main() -> None:
             continue
         uncertified += 1
         c = bad[0]
-        rank, nrows, small = near_null(problem, x, c.level)
+        nrows, small = describe(problem, x, c.level)
         first_level[c.name.split("@")[0]] += 1
         no_optimum += c.optimum is None
         with_small += bool(small)
@@ -94,7 +85,7 @@ def main() -> None:
             carriers[small[0][1]] += 1
         rel = "certificate QP failed" if c.optimum is None else f"{(c.cost - c.optimum) / c.optimum:.1e} above"
         dirs = ", ".join(f"{s:.1e} ({a}, {b})" for s, a, b in small[:3]) or "none"
-        print(f"{i:4d} level {c.level} {c.name}: {rel}; active rows {nrows}, rank {rank}/{problem.n}; "
+        print(f"{i:4d} level {c.level} {c.name}: {rel}; active rows {nrows}; "
               f"small singular values: {dirs}")
     print(f"{args.preset} {args.strategy} ({args.backend}): {certified} certified, {uncertified} not, {failed} failed")
     print(f"first uncertified level: {dict(first_level)}; certificate QP failed on {no_optimum}")

@@ -157,6 +157,37 @@ def test_activeset_solves_every_problem_and_is_certified_on_every_fine_one(corpu
 
 
 @pytest.mark.slow
+def test_every_uncertified_paper_answer_says_why(corpus) -> None:
+    """On `paper` the default (activeset) answer is certified on 20 of 62 problems; on every other
+    one, ``certify`` says why: the first uncertified level is either within 1e-5 relative of its
+    optimum, or ill-determined (``near_null``: the upper levels' active rows have a singular value
+    between 1e-12 and 1e-5 of their largest, so that level's optimum "given the upper levels"
+    depends on how tightly they are held; docs/solver.md). On `fine` no level above the last has
+    such a direction (every answer there is certified, the test above)."""
+    from baselines.lexls.check import near_null
+
+    counts = {"certified": 0, "ill-determined": 0, "close": 0}
+    for problem, meta in corpus:
+        x = solve(problem, backend="activeset").x
+        if meta["preset"] == "fine":
+            assert near_null(problem, x, len(problem) - 1) == (), meta
+            continue
+        bad = [c for c in certify(problem, x) if not c.ok]
+        if not bad:
+            counts["certified"] += 1
+            continue
+        first = bad[0]
+        assert first.reason, meta
+        if "ill-determined" in first.reason:
+            assert near_null(problem, x, first.level), meta
+            counts["ill-determined"] += 1
+        else:
+            assert first.optimum is not None and first.cost <= first.optimum * (1 + 1e-5), (meta, first)
+            counts["close"] += 1
+    assert counts["certified"] >= 18 and counts["close"] <= 2, counts
+
+
+@pytest.mark.slow
 def test_activeset_method_alone_meets_every_feasible_first_level(corpus) -> None:
     """Without the merged QP (``merged_first=False``) the active-set method itself meets every
     first level that can be met (the merged QP says which: it is feasible exactly then), and

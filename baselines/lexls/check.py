@@ -11,7 +11,7 @@ from .cascade_ import level_qp, solve_quadprog
 from .errors import LexError, ProblemError, SolverError
 from .problem import LexProblem
 
-__all__ = ["level_optimum", "certify", "LevelCertificate", "null_space"]
+__all__ = ["level_optimum", "certify", "LevelCertificate", "null_space", "near_null", "NearNull"]
 
 
 def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: float = 1e-14,
@@ -111,6 +111,10 @@ class LevelCertificate:
     cost: float
     optimum: float | None
     ok: bool
+    #: why the level is not certified ("" where it is): how far above its optimum (or that the
+    #: certificate's QP failed), and, where :func:`near_null` finds one, the direction the upper
+    #: levels fix only to rounding-size cost, which makes the optimum depend on the hold
+    reason: str = ""
 
 
 def certify(problem: LexProblem, x: NDArray[np.float64], *, rtol: float = 1e-6,
@@ -134,5 +138,72 @@ def certify(problem: LexProblem, x: NDArray[np.float64], *, rtol: float = 1e-6,
         except LexError:
             opt = None
         ok = opt is not None and cost <= opt * (1.0 + rtol) + atol
-        out.append(LevelCertificate(k, lev.name, cost, opt, ok))
+        reason = ""
+        if not ok:
+            reason = ("the certificate's own QP failed on the held set" if opt is None else
+                      f"cost {cost:.9g} is {(cost - opt) / max(opt, 1e-300):.2e} relative above its "
+                      f"optimum {opt:.9g} given the upper levels (allowed: {rtol:g} relative + {atol:g})")
+            dirs = near_null(problem, x, k)
+            if dirs:
+                d = dirs[0]
+                reason += (f"; ill-determined: the upper levels' active rows have {len(dirs)} singular "
+                           f"value(s) between {NEAR_NULL[0]:g} and {NEAR_NULL[1]:g} of their largest "
+                           f"(smallest {d.sigma:.1e}, mostly variables {d.variables[0]} and "
+                           f"{d.variables[1]}): they fix those directions only to ~sigma^2 of their "
+                           "cost, so this level's optimum given them depends on how tightly they are "
+                           "held, not on the solver (docs/solver.md, 'Which variables span the valley')")
+        out.append(LevelCertificate(k, lev.name, cost, opt, ok, reason))
+    return tuple(out)
+
+
+#: the relative singular values :func:`near_null` reports: above rounding, below a clear rank
+NEAR_NULL = (1e-12, 1e-5)
+
+
+@dataclass(frozen=True)
+class NearNull:
+    """A direction the upper levels fix only weakly (:func:`near_null`): its singular value
+    relative to the largest, and the two variables with the largest entries of its right
+    singular vector (indices into ``x``)."""
+
+    sigma: float
+    variables: tuple[int, int]
+
+
+def near_null(problem: LexProblem, x: NDArray[np.float64], k: int, *,
+              active_tol: float = 1e-9) -> tuple[NearNull, ...]:
+    """The near-null directions of the rows of levels ``0..k-1`` that are active at ``x``.
+
+    Active: violated, or within ``active_tol (1 + |a x|)`` of a bound; each row weighted by its
+    level's weight. Returned: every singular value of that matrix strictly between
+    ``NEAR_NULL[0]`` and ``NEAR_NULL[1]`` of its largest, smallest first. Such a direction moves
+    the upper levels' cost only by ~``sigma^2``: where a lower level depends on it at order 1,
+    its optimum "given the upper levels" is not determined in double precision (it depends on
+    how tightly the upper rows are held), which is why :func:`certify` cannot certify it.
+    Empty where there is none (every direction either free or clearly fixed).
+    """
+    if not (isinstance(k, (int, np.integer)) and 0 <= k < len(problem)):
+        raise ProblemError(f"level index k = {k!r} must be an int in 0..{len(problem) - 1}")
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape != (problem.n,):
+        raise ProblemError(f"x has shape {x.shape}; the problem has {problem.n} variables")
+    rows = []
+    for lev in problem.levels[:k]:
+        ax = lev.A @ x
+        tol = active_tol * (1.0 + np.abs(ax))
+        active = ((np.abs(ax - lev.lower) <= tol) | (np.abs(ax - lev.upper) <= tol)
+                  | (ax < lev.lower) | (ax > lev.upper))
+        rows.append((lev.A * lev.weights[:, None])[active])
+    R = np.vstack(rows) if rows else np.zeros((0, problem.n))
+    if R.shape[0] == 0:
+        return ()
+    _u, s, vt = np.linalg.svd(R)
+    if not s[0] > 0.0:
+        return ()
+    out = []
+    for j in range(s.size - 1, -1, -1):
+        rel = float(s[j] / s[0])
+        if NEAR_NULL[0] < rel < NEAR_NULL[1]:
+            a, b = np.argsort(-np.abs(vt[j]), kind="stable")[:2]
+            out.append(NearNull(rel, (int(a), int(b))))
     return tuple(out)
