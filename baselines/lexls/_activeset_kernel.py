@@ -477,8 +477,16 @@ def _shrink(Z: Array, c: Array) -> Array:
     if vv == 0.0:
         return np.ascontiguousarray(Z[:, 1:])
     Zv = Z @ v
-    Zh = Z - np.outer(Zv, v) * (2.0 / vv)
-    return np.ascontiguousarray(Zh[:, 1:])
+    # Z - outer(Zv, v) (2 / vv) without its first column, written once (the same operations
+    # on each entry as the full product and a copy: the same bits)
+    f = 2.0 / vv
+    n, q = Z.shape
+    out = np.empty((n, q - 1))
+    for t in range(n):
+        zt = Zv[t]
+        for j in range(1, q):
+            out[t, j - 1] = Z[t, j] - (zt * v[j]) * f
+    return out
 
 
 @njit(cache=True)
