@@ -571,7 +571,8 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     if vst[i] != 0:
                         tgt = lol[i] if vst[i] < 0 else upl[i]
                         wi = w[s0 + i]
-                        M[t] = wi * Al[i]
+                        for q in range(n):  # (no temporary row: the same products)
+                            M[t, q] = wi * Al[i, q]
                         r[t] = wi * (axl[i] - tgt)
                         floor += (1e-15 * wi * (rnorm[s0 + i] * xn + abs(tgt) + 1.0)) ** 2
                         mn2 += (wi * rnorm[s0 + i]) ** 2
