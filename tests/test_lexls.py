@@ -282,3 +282,40 @@ def test_a_problem_with_its_own_stack_solves_to_the_same_bits(backend) -> None:
     assert sp.violation_norms.tobytes() == sq.violation_norms.tobytes()
     for vp, vq in zip(sp.violations, sq.violations, strict=True):
         assert vp.tobytes() == vq.tobytes()
+
+
+def test_near_null_finds_a_direction_the_upper_level_fixes_only_weakly() -> None:
+    """Two equality rows 1e-8 apart in angle fix (x0, x1) only weakly along their difference:
+    near_null reports that direction (relative singular value ~7e-9, carried by x1) above the
+    level below; two orthogonal rows fix both variables clearly, and nothing is reported."""
+    from baselines.lexls.check import NEAR_NULL, near_null
+
+    weak = LexProblem((Level.equality([[1.0, 0.0], [1.0, 1e-8]], [1.0, 1.0], name="hard"),
+                       Level.equality([[0.0, 1.0]], [5.0], name="want")))
+    x = solve(weak).x
+    dirs = near_null(weak, x, 1)
+    assert len(dirs) == 1
+    assert NEAR_NULL[0] < dirs[0].sigma < NEAR_NULL[1]
+    assert abs(dirs[0].sigma - 1e-8 / 2) < 1e-9
+    assert dirs[0].variables[0] == 1
+    clear = LexProblem((Level.equality([[1.0, 0.0], [0.0, 1.0]], [1.0, 1.0], name="hard"),
+                        Level.equality([[1.0, 1.0]], [5.0], name="want")))
+    assert near_null(clear, solve(clear).x, 1) == ()
+    assert near_null(clear, solve(clear).x, 0) == ()  # no level above the first
+    with pytest.raises(ProblemError, match="level index"):
+        near_null(clear, np.zeros(2), 2)
+
+
+def test_certify_says_why_a_level_is_not_certified() -> None:
+    """A point above a level's optimum gets a reason naming its cost, its optimum and the
+    tolerance; a certified level gets none."""
+    from baselines.lexls.check import certify
+
+    problem = LexProblem((Level.equality([[1.0, 0.0]], [1.0], name="hard"),
+                          Level.equality([[0.0, 1.0]], [2.0], name="want")))
+    good = certify(problem, np.array([1.0, 2.0]))
+    assert all(c.ok and c.reason == "" for c in good)
+    bad = certify(problem, np.array([1.0, 2.5]))
+    assert bad[0].ok and not bad[1].ok
+    assert "above its optimum" in bad[1].reason and "allowed: 1e-06 relative" in bad[1].reason
+    assert "ill-determined" not in bad[1].reason
