@@ -28,10 +28,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 def worker(controller: str, preset: str, steps: int, crowd_size: int, seed: int) -> dict:
     """Run ``steps`` env steps; the build and solve CPU time of each MPC step [s]."""
-    import gymnasium as gym
+    from _episodes import drive, user_env
 
     import baselines.mpc.controller as mod
-    import ttd_gym  # noqa: F401  (registers the environment)
 
     build_times: list[float] = []
     solve_times: list[float] = []
@@ -51,16 +50,7 @@ def worker(controller: str, preset: str, steps: int, crowd_size: int, seed: int)
 
     mod.MPCController.build = timed_build  # type: ignore[method-assign]
     mod.solve = timed_solve  # type: ignore[assignment]
-    env = gym.make("ttd_gym/CrowdWalk-v0", controller=controller, preset=preset,
-                   crowd_size=crowd_size, position_error=0.15, velocity_error=0.05)
-    action = np.zeros(2, np.float32)
-    env.reset(seed=seed)
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            seed += 1
-            env.reset(seed=seed)
-    env.close()
+    drive(user_env(controller, preset, crowd_size), steps, seed)
     return {"build": build_times, "solve": solve_times,
             "root": os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(mod.__file__))))}
 

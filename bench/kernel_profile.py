@@ -130,9 +130,8 @@ def load_timed(checkout: str, tag: str, workdir: str):
 
 def record(controller: str, preset: str, steps: int) -> list[tuple]:
     """The kernel's arguments on every call over ``steps`` env steps (this checkout)."""
-    import gymnasium as gym
+    from _episodes import drive, user_env
 
-    import ttd_gym  # noqa: F401
     from baselines.lexls import activeset_
 
     kern = activeset_._compiled()
@@ -151,17 +150,7 @@ def record(controller: str, preset: str, steps: int) -> list[tuple]:
     saved = activeset_._compiled
     activeset_._compiled = lambda: Recorder
     try:
-        env = gym.make("ttd_gym/CrowdWalk-v0", controller=controller, preset=preset, crowd_size=16,
-                       position_error=0.15, velocity_error=0.05)
-        seed = 0
-        env.reset(seed=seed)
-        action = np.zeros(env.action_space.shape)
-        for _ in range(steps):
-            _o, _r, terminated, truncated, _i = env.step(action)
-            if terminated or truncated:
-                seed += 1
-                env.reset(seed=seed)
-        env.close()
+        drive(user_env(controller, preset), steps)
     finally:
         activeset_._compiled = saved
     return calls
@@ -222,7 +211,7 @@ def main() -> None:
                                                       for i, name in enumerate(SECTIONS)))
                 if len(copies) == 2:
                     xa, xb = best["this"][2], best["reference"][2]
-                    differ = sum(not np.array_equal(a, b) for a, b in zip(xa, xb))
+                    differ = sum(not np.array_equal(a, b) for a, b in zip(xa, xb, strict=True))
                     ratio = best["reference"][0] / best["this"][0]
                     print(f"  this vs reference: {ratio:.2f}x per call; {differ} of {n} calls differ in x")
 

@@ -27,7 +27,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from lexcorpus import load  # noqa: E402
 
 from baselines.lexls import LexError, solve  # noqa: E402
-from baselines.lexls.check import certify, near_null  # noqa: E402
+from baselines.lexls.check import active_rows, certify, near_null  # noqa: E402
 
 
 def variable_names(n: int, horizon: int = 16) -> list[str]:
@@ -41,12 +41,7 @@ def describe(problem, x: np.ndarray, k: int) -> tuple[int, list[tuple[float, str
     """(active rows of levels ``0..k-1`` at ``x``, [(relative singular value, variable,
     variable)]) from :func:`baselines.lexls.check.near_null`, the variables by name."""
     names = variable_names(problem.n)
-    active = 0
-    for lev in problem.levels[:k]:
-        ax = lev.A @ x
-        tol = 1e-9 * (1.0 + np.abs(ax))
-        active += int(np.sum((np.abs(ax - lev.lower) <= tol) | (np.abs(ax - lev.upper) <= tol)
-                             | (ax < lev.lower) | (ax > lev.upper)))
+    active = active_rows(problem, x, k).shape[0]
     return active, [(d.sigma, names[d.variables[0]], names[d.variables[1]])
                     for d in near_null(problem, x, k)]
 

@@ -26,10 +26,9 @@ CLASSES = ((0, 0, "1 QP (every level met)"), (1, 2, "1-2 least-squares levels"),
 
 def record(controller: str, preset: str, steps: int, seed: int, options: dict) -> np.ndarray:
     """``(time [s], QPs, least-squares levels)`` of each MPC solve over ``steps`` env steps."""
-    import gymnasium as gym
+    from _episodes import drive, user_env
 
     import baselines.mpc.controller as mpc_controller
-    import ttd_gym  # noqa: F401  (registers the environment)
     from baselines.registry import make_controller
 
     rows: list[tuple[float, int, int]] = []
@@ -45,16 +44,7 @@ def record(controller: str, preset: str, steps: int, seed: int, options: dict) -
     mpc_controller.solve = timed
     try:
         ctrl = make_controller(controller, solver_options=options) if options else controller
-        env = gym.make("ttd_gym/CrowdWalk-v0", controller=ctrl, preset=preset, crowd_size=16,
-                       position_error=0.15, velocity_error=0.05)
-        action = np.zeros(2, np.float32)
-        env.reset(seed=seed)
-        for _ in range(steps):
-            _, _, terminated, truncated, _ = env.step(action)
-            if terminated or truncated:
-                seed += 1
-                env.reset(seed=seed)
-        env.close()
+        drive(user_env(ctrl, preset), steps, seed)
     finally:
         mpc_controller.solve = solve
     return np.asarray(rows, dtype=np.float64).reshape(-1, 3)

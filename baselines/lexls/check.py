@@ -11,7 +11,7 @@ from .cascade_ import level_qp, solve_quadprog
 from .errors import LexError, ProblemError, SolverError
 from .problem import LexProblem
 
-__all__ = ["level_optimum", "certify", "LevelCertificate", "null_space", "near_null", "NearNull"]
+__all__ = ["level_optimum", "certify", "LevelCertificate", "null_space", "near_null", "NearNull", "active_rows"]
 
 
 def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: float = 1e-14,
@@ -187,14 +187,7 @@ def near_null(problem: LexProblem, x: NDArray[np.float64], k: int, *,
     x = np.asarray(x, dtype=np.float64)
     if x.shape != (problem.n,):
         raise ProblemError(f"x has shape {x.shape}; the problem has {problem.n} variables")
-    rows = []
-    for lev in problem.levels[:k]:
-        ax = lev.A @ x
-        tol = active_tol * (1.0 + np.abs(ax))
-        active = ((np.abs(ax - lev.lower) <= tol) | (np.abs(ax - lev.upper) <= tol)
-                  | (ax < lev.lower) | (ax > lev.upper))
-        rows.append((lev.A * lev.weights[:, None])[active])
-    R = np.vstack(rows) if rows else np.zeros((0, problem.n))
+    R = active_rows(problem, x, k, active_tol=active_tol)
     if R.shape[0] == 0:
         return ()
     _u, s, vt = np.linalg.svd(R)
@@ -207,3 +200,18 @@ def near_null(problem: LexProblem, x: NDArray[np.float64], k: int, *,
             a, b = np.argsort(-np.abs(vt[j]), kind="stable")[:2]
             out.append(NearNull(rel, (int(a), int(b))))
     return tuple(out)
+
+
+def active_rows(problem: LexProblem, x: NDArray[np.float64], k: int, *,
+                active_tol: float = 1e-9) -> NDArray[np.float64]:
+    """The rows of levels ``0..k-1`` active at ``x`` (violated, or within
+    ``active_tol (1 + |a x|)`` of a bound), each times its weight, stacked (the matrix
+    :func:`near_null` decomposes)."""
+    rows = [np.zeros((0, problem.n))]
+    for lev in problem.levels[:k]:
+        ax = lev.A @ x
+        tol = active_tol * (1.0 + np.abs(ax))
+        active = ((np.abs(ax - lev.lower) <= tol) | (np.abs(ax - lev.upper) <= tol)
+                  | (ax < lev.lower) | (ax > lev.upper))
+        rows.append((lev.A * lev.weights[:, None])[active])
+    return np.vstack(rows)
