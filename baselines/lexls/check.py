@@ -39,11 +39,7 @@ def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: 
     SolverError
         quadprog fails at every band.
     """
-    if not (isinstance(k, (int, np.integer)) and 0 <= k < len(problem)):
-        raise ProblemError(f"level index k = {k!r} must be an int in 0..{len(problem) - 1}")
-    x = np.asarray(x, dtype=np.float64)
-    if x.shape != (problem.n,):
-        raise ProblemError(f"x has shape {x.shape}; the problem has {problem.n} variables")
+    x = _level_and_point(problem, x, k)
     levs = problem.levels[:k]
     n = problem.n
     Ah = np.vstack([lev.A for lev in levs]) if levs else np.zeros((0, n))
@@ -182,11 +178,7 @@ def near_null(problem: LexProblem, x: NDArray[np.float64], k: int, *,
     how tightly the upper rows are held), which is why :func:`certify` cannot certify it.
     Empty where there is none (every direction either free or clearly fixed).
     """
-    if not (isinstance(k, (int, np.integer)) and 0 <= k < len(problem)):
-        raise ProblemError(f"level index k = {k!r} must be an int in 0..{len(problem) - 1}")
-    x = np.asarray(x, dtype=np.float64)
-    if x.shape != (problem.n,):
-        raise ProblemError(f"x has shape {x.shape}; the problem has {problem.n} variables")
+    x = _level_and_point(problem, x, k)
     R = active_rows(problem, x, k, active_tol=active_tol)
     if R.shape[0] == 0:
         return ()
@@ -207,6 +199,7 @@ def active_rows(problem: LexProblem, x: NDArray[np.float64], k: int, *,
     """The rows of levels ``0..k-1`` active at ``x`` (violated, or within
     ``active_tol (1 + |a x|)`` of a bound), each times its weight, stacked (the matrix
     :func:`near_null` decomposes)."""
+    x = _level_and_point(problem, x, k)
     rows = [np.zeros((0, problem.n))]
     for lev in problem.levels[:k]:
         ax = lev.A @ x
@@ -215,3 +208,14 @@ def active_rows(problem: LexProblem, x: NDArray[np.float64], k: int, *,
                   | (ax < lev.lower) | (ax > lev.upper))
         rows.append((lev.A * lev.weights[:, None])[active])
     return np.vstack(rows)
+
+
+def _level_and_point(problem: LexProblem, x: NDArray[np.float64], k: int) -> NDArray[np.float64]:
+    """``x`` as a float array, after checking that ``k`` is a level of ``problem`` and ``x`` one
+    of its points (:class:`ProblemError` naming the bad value otherwise)."""
+    if not (isinstance(k, (int, np.integer)) and 0 <= k < len(problem)):
+        raise ProblemError(f"level index k = {k!r} must be an int in 0..{len(problem) - 1}")
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape != (problem.n,):
+        raise ProblemError(f"x has shape {x.shape}; the problem has {problem.n} variables")
+    return x
