@@ -462,3 +462,64 @@ def test_activeset_start_skips_the_merged_qp_only_after_a_step_that_needed_the_k
     closed_loop(mpc_ttd(solver_options={"merged_first": True}), "fine", crowd=Crowd.from_people(pos, vel),
                 seconds=4.0, perception=perception, seed=1, stop_at_contact=False)
     assert all(merged_first for merged_first, _, _ in calls)
+
+
+def _numpy_collision_rows(model, terms):
+    """The collision rows as numpy expressions (DangerZones.at, the unit normals with their
+    fallbacks, the rows and their bounds): the reference of the compiled build."""
+    zones, state, maps = terms.zones, terms.state, terms.maps
+    N, J, T = model.horizon, model.settle_steps, model.period
+    times = state.time + T * np.arange(1, N + 1)
+    times = np.concatenate([times, times[-1] + T * np.arange(1, J + 1)])
+    centres, radii = zones.at(times)
+    sigma = model.robot.radius + radii + model.collision_margin
+    pred = terms.predicted_com
+    normal = pred[1:N + 1 + J, None, :] - centres
+    dist = np.sqrt(np.add.reduce(normal * normal, axis=-1))
+    fallback = state.com[0][None, None, :] - centres
+    fdist = np.linalg.norm(fallback, axis=-1)
+    fallback = np.where((fdist > 1e-9)[..., None], fallback / np.maximum(fdist, 1e-12)[..., None],
+                        np.array([-1.0, 0.0]))
+    normal = np.where((dist < 1e-9)[..., None], fallback, normal / np.maximum(dist, 1e-12)[..., None])
+    F = model.settle_decay
+    (cmx, ccx), (pmx, pcx) = maps[0]["c"], maps[0]["p"]
+    (cmy, ccy), (pmy, pcy) = maps[1]["c"], maps[1]["p"]
+    mx = np.concatenate([cmx[1:N + 1], F[:, None] * cmx[N] + (1.0 - F)[:, None] * pmx[N]])
+    my = np.concatenate([cmy[1:N + 1], F[:, None] * cmy[N] + (1.0 - F)[:, None] * pmy[N]])
+    kx = np.concatenate([ccx[1:N + 1], F * ccx[N] + (1.0 - F) * pcx[N]])
+    ky = np.concatenate([ccy[1:N + 1], F * ccy[N] + (1.0 - F) * pcy[N]])
+    A3 = normal[:, :, :1] * mx[:, None, :] + normal[:, :, 1:] * my[:, None, :]
+    L2 = (sigma + np.einsum("ipa,ipa->ip", normal, centres)
+          - normal[:, :, 0] * kx[:, None] - normal[:, :, 1] * ky[:, None])
+    return normal, A3, L2
+
+
+@pytest.mark.parametrize("preset_name", ["fine", "paper"])
+def test_compiled_collision_rows_are_the_numpy_rows_bit_for_bit(preset_name):
+    """MPCModel.collision_rows (one compiled pass) gives the bits of the numpy expressions, also
+    where a predicted CoM sits on a zone's centre (the normal then from the centre to the CoM
+    now) and where the CoM now sits there too (then -x)."""
+    model = MPCModel(RobotConfig(), preset(preset_name))
+    N, J = model.horizon, model.settle_steps
+    state = RobotState(time=1.3, com=np.array([[0.2, 0.05], [0.4, -0.1], [0.1, 0.2]]),
+                       feet=np.array([[0.1, 0.1], [0.1, -0.1]]), phase=3)
+    rng = np.random.default_rng(11)
+    P = 7
+    centres = rng.uniform(-2, 4, (P, 2))
+    velocities = rng.uniform(-0.6, 0.6, (P, 2))
+    centres[5] = state.com[0]  # zone 5 centred on the CoM now, at rest
+    velocities[5] = 0.0
+    zones = DangerZones(time=1.25, centres=centres, velocities=velocities,
+                        radii=rng.uniform(0.2, 0.4, P), growth=rng.uniform(0.0, 0.1, P), ids=np.arange(P))
+    pred = state.com[0] + 0.3 * rng.normal(size=(N + 1 + J, 2))
+    at, _ = zones.at(state.time + model.period * np.array([3.0]))
+    pred[3] = at[0, 2]  # the predicted CoM at instant 3 on zone 2's centre
+    pred[4] = state.com[0]  # ... at instant 4 on zone 5's, which is on the CoM now
+    terms = model.terms(state, zones, np.array([0.4, 0.0]), pred)
+    rows = model.collision_rows(terms)
+    normal, A3, L2 = _numpy_collision_rows(model, terms)
+    assert np.array_equal(rows.normal[3, 5], [-1.0, 0.0])  # both fallbacks taken
+    towards_now = state.com[0] - at[0, 2]
+    np.testing.assert_allclose(rows.normal[2, 2], towards_now / np.linalg.norm(towards_now), rtol=1e-14)
+    for got, want in ((rows.normal, normal), (rows.A, A3), (rows.lower, L2)):
+        assert got.shape == want.shape and got.tobytes() == want.tobytes()

@@ -384,18 +384,39 @@ def merged_attempt(problem: LexProblem, reg: float, widen: float) -> Array | Non
     levels = problem.levels
     L = len(levels)
     last = levels[-1]
-    if L < 2 or not bool(np.all(last.lower == last.upper)):
+    if L < 2 or not bool((last.lower == last.upper).all()):
         return None
-    n = problem.n
-    st = _State(n, np.zeros(n), widen)
+    # what _State (x = 0, Z = I, nothing kept), _Rows, _final_cost and _hard_qp compute for this
+    # first QP, written out: the same arrays in the same operations, without the general case's
+    # objects (a third of this call's time went to them)
     w2 = last.weights**2
-    A, lo, up = _Rows(problem).levels(0, L - 2)
-    P, q = _final_cost(st, last, reg, w2, _norm2(last, w2))
+    A_all, lo_all, up_all, _w, bp = problem.stacked()
+    top = int(bp[L - 2])  # the rows of levels 0..L-2
+    A, lo, up = A_all[:top], lo_all[:top], up_all[:top]
+    lastA = last.A
+    P = 2.0 * (lastA.T @ (w2[:, None] * lastA))
+    P.flat[:: P.shape[0] + 1] += 2.0 * reg * _norm2(last, w2)  # the diagonal
+    q = -2.0 * lastA.T @ (w2 * last.upper)
+    is_eq = lo == up
+    ne = ~is_eq
+    lo_n, up_n = lo[ne], up[ne]
+    fl = np.isfinite(lo_n)
+    fu = np.isfinite(up_n)
+    rows_l = np.flatnonzero(ne)[fl]
+    rows_u = np.flatnonzero(ne)[fu]
+    meq = int(np.count_nonzero(is_eq))
+    # [equality rows; the other rows' lower bounds; their upper bounds (negated)]
+    C = np.empty((meq + rows_l.size + rows_u.size, A.shape[1]))
+    np.take(A, np.flatnonzero(is_eq), axis=0, out=C[:meq])
+    np.take(A, rows_l, axis=0, out=C[meq:meq + rows_l.size])
+    np.negative(A[rows_u], out=C[meq + rows_l.size:])
+    b = np.concatenate((lo[is_eq], lo_n[fl], -up_n[fu]))
     try:
-        y = _hard_qp(st, A, lo, up, P, q)
+        y, _ = _qp(P, q, C, b, meq)
     except _Infeasible:
         return None
-    return st.x + st.Z @ y
+    # x = 0 + I y (what st.x + st.Z @ y gives: y, with a -0.0 entry made +0.0)
+    return y + 0.0
 
 
 def solve_sequential(problem: LexProblem, x0: NDArray[np.float64] | None = None,

@@ -94,6 +94,19 @@ def per_instant_blocks() -> frozenset[str]:
 
 #: Unit directions of the regular octagon bounding a relative velocity (curb mode "relative"):
 #: ``d_m^T v <= r`` for all m keeps ``||v|| <= r / cos(pi / 8)``.
+def _build_kernel() -> Any:
+    """The compiled build functions (:mod:`baselines.mpc._build_kernel`), imported on first use:
+    importing this module does not import numba."""
+    global _KERNEL
+    if _KERNEL is None:
+        from . import _build_kernel as kernel
+
+        _KERNEL = kernel
+    return _KERNEL
+
+
+_KERNEL: Any = None
+
 _OCTAGON = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], axis=1)
 
 
@@ -114,12 +127,13 @@ class Block:
 
 @dataclass
 class CollisionRows:
-    """The linearised (C) rows of one instant, per horizon instant ``1..N`` then settling instant:
-    ``A[i] x >= lower[i]`` (one row per perceived person); ``normal`` (N+J, P, 2) the unit
-    normals from each zone's centre to the predicted CoM ``predicted`` (N+1+J, 2)."""
+    """The linearised (C) rows of every horizon instant ``1..N`` then settling instant:
+    ``A[i] x >= lower[i]`` (``A`` (N+J, P, n), ``lower`` (N+J, P): one row per perceived person);
+    ``normal`` (N+J, P, 2) the unit normals from each zone's centre to the predicted CoM
+    ``predicted`` (N+1+J, 2)."""
 
-    A: list[np.ndarray]
-    lower: list[np.ndarray]
+    A: np.ndarray
+    lower: np.ndarray
     normal: np.ndarray
     predicted: np.ndarray
 
@@ -239,6 +253,10 @@ class MPCModel:
         settle = max(np.log(max_speed / rest_speed) / w, 0.0) if rest_speed > 0 else 0.0
         self.settle_steps = int(np.ceil(settle / T - 1e-9))
         self.settle_decay = np.exp(-w * T * np.arange(1, self.settle_steps + 1))  # (J,)
+        # the collision instants ahead of now: t + T k (k = 1..N), then t_N + T j (j = 1..J)
+        self._ahead = T * np.arange(1, N + 1)
+        self._collision_names = tuple(f"collision@{k}" for k in range(1, N + 1))
+        self._tail_ahead = T * np.arange(1, self.settle_steps + 1)
 
     # ------------------------------------------------------------------ helpers
     def support(self, state: RobotState) -> Support:
@@ -530,33 +548,15 @@ class MPCModel:
         robot, state, maps = self.robot, terms.state, terms.maps
         N = self.horizon
         J = self.settle_steps
-        times = state.time + self.period * np.arange(1, N + 1)
-        times = np.concatenate([times, times[-1] + self.period * np.arange(1, J + 1)])
-        centres, radii = zones.at(times)  # (N+J, P, 2), (N+J, P)
-        sigma = robot.radius + radii + self.collision_margin  # (N+J, P)
         pred = terms.predicted_com
         if pred.shape[0] < N + 1 + J:  # no tail given: the last predicted position
             pred = np.vstack([pred, np.repeat(pred[-1:], N + 1 + J - pred.shape[0], axis=0)])
-        normal = pred[1 : N + 1 + J, None, :] - centres  # (N+J, P, 2)
-        # np.linalg.norm(normal, axis=-1), its own arithmetic without its Python wrapper
-        dist = np.sqrt(np.add.reduce(normal * normal, axis=-1))
-        bad = dist < 1e-9
-        if bad.any():
-            fallback = state.com[0][None, None, :] - centres
-            fdist = np.linalg.norm(fallback, axis=-1)
-            fallback = np.where(
-                (fdist > 1e-9)[..., None], fallback / np.maximum(fdist, 1e-12)[..., None], np.array([-1.0, 0.0])
-            )
-            normal = np.where(bad[..., None], fallback, normal / np.maximum(dist, 1e-12)[..., None])
-        else:
-            normal = normal / dist[..., None]
         cmx, ccx = maps[0]["c"]
         cmy, ccy = maps[1]["c"]
         pmx, pcx = maps[0]["p"]
         pmy, pcy = maps[1]["p"]
         # the CoM's affine map (x rows, y rows, x constants, y constants) at each instant; in the
-        # tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T); all instants at once (the
-        # same element-wise arithmetic as one instant at a time)
+        # tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T)
         F = self.settle_decay
         # the matrices depend only on the layout: built once per layout.n, read-only
         tail = self._tail_maps.get(terms.layout.n)
@@ -567,13 +567,16 @@ class MPCModel:
             my.setflags(write=False)
             tail = self._tail_maps[terms.layout.n] = (mx, my)
         mx, my = tail
-        kx = np.concatenate([ccx[1 : N + 1], F * ccx[N] + (1.0 - F) * pcx[N]])
-        ky = np.concatenate([ccy[1 : N + 1], F * ccy[N] + (1.0 - F) * pcy[N]])
-        A3 = normal[:, :, :1] * mx[:, None, :] + normal[:, :, 1:] * my[:, None, :]  # (N+J, P, n)
-        L2 = (sigma + np.einsum("ipa,ipa->ip", normal, centres)
-              - normal[:, :, 0] * kx[:, None] - normal[:, :, 1] * ky[:, None])  # (N+J, P)
-        rows_A, rows_l = list(A3), list(L2)
-        terms.collision = CollisionRows(A=rows_A, lower=rows_l, normal=normal, predicted=pred)
+        # every instant and person in one compiled pass (_build_kernel.collision_rows): the
+        # zones at each instant (DangerZones.at), the unit normal from the centre to the
+        # predicted CoM (to the CoM now where they coincide, else -x), the row
+        # n^T c >= sigma + n^T z and its CoM map; (N+J, P, 2), (N+J, P, n), (N+J, P)
+        normal, A3, L2 = _build_kernel().collision_rows(
+            float(state.time), self._ahead, self._tail_ahead, float(zones.time), zones.centres,
+            zones.velocities, zones.radii, zones.growth, float(robot.radius),
+            float(self.collision_margin), pred, state.com[0], mx, my, ccx, ccy, float(pcx[N]),
+            float(pcy[N]), F)
+        terms.collision = CollisionRows(A=A3, lower=L2, normal=normal, predicted=pred)
         return terms.collision
 
     @block("collision", per_instant=True)
@@ -584,8 +587,8 @@ class MPCModel:
             return {}
         upper = np.full(len(terms.zones), np.inf)  # shared by the blocks: read-only
         upper.setflags(write=False)
-        return {f"collision@{k}": Block(rows.A[k - 1], rows.lower[k - 1], upper)
-                for k in range(1, self.horizon + 1)}
+        A, lower = rows.A, rows.lower
+        return {name: Block(A[k], lower[k], upper) for k, name in enumerate(self._collision_names)}
 
     @block("settle")
     def block_settle(self, terms: StepTerms) -> Block | None:
