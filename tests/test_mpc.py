@@ -523,3 +523,52 @@ def test_compiled_collision_rows_are_the_numpy_rows_bit_for_bit(preset_name):
     np.testing.assert_allclose(rows.normal[2, 2], towards_now / np.linalg.norm(towards_now), rtol=1e-14)
     for got, want in ((rows.normal, normal), (rows.A, A3), (rows.lower, L2)):
         assert got.shape == want.shape and got.tobytes() == want.tobytes()
+
+
+def _loop_remaining_trajectory(ctrl, state):
+    """The followed plan from now, instant by instant (the reference of the controller's
+    vectorised remaining_trajectory)."""
+    from ttd_gym.robot.lipm import LIPMTrajectory
+
+    model, plan = ctrl.model, ctrl.plan
+    N, T, w = model.horizon, model.period, model.omega
+    k0 = min(ctrl._age, plan.horizon)
+    states, velocities = [state.com.copy()], []
+    for k in range(k0, plan.horizon):
+        if k > k0:
+            states.append(plan.com[k].copy())
+        velocities.append(plan.cop_velocities[k])
+    last = plan.com[plan.horizon] if plan.horizon > k0 else state.com
+    p = last[0] - last[2] / w**2
+    e = last[0] - last[1] / w - p
+    beta = np.exp(-w * T)
+    start = len(velocities)
+    for m in range(N - start):
+        if m > 0 or start > 0:
+            ek = e * beta**m
+            states.append(np.stack([p + ek / 2.0, -w * ek / 2.0, w**2 * ek / 2.0]))
+        velocities.append(np.zeros(2))
+    times = state.time + T * np.arange(len(velocities) + 1)
+    return LIPMTrajectory(times=times, states=np.array(states[:len(velocities)]),
+                          cop_velocities=np.array(velocities), omega=w)
+
+
+@pytest.mark.parametrize("preset_name", ["fine", "paper"])
+def test_remaining_trajectory_is_the_instant_by_instant_one(preset_name):
+    """The followed plan's rest plus standing still, at every age of a plan (also past its end)
+    and for the standing plan of a controller without one: the same bits as instant by instant."""
+    ctrl = mpc_ttd()
+    ctrl.configure(RobotConfig(), preset(preset_name))
+    state = Plant(RobotConfig(), preset(preset_name)).initial_state()
+    zones = DangerZones.empty(0.0)
+    ctrl.step(state, zones, np.array([0.4, 0.0]))
+    moved = RobotState(time=state.time + 0.05, com=state.com + 0.01, feet=state.feet, phase=state.phase)
+    standing = ctrl._standing_plan(moved)
+    for plan, ages in ((ctrl.plan, range(0, ctrl.model.horizon + 3)), (standing, (0, 1))):
+        ctrl._plan = plan
+        for age in ages:
+            ctrl._age = age
+            a, b = ctrl.remaining_trajectory(moved), _loop_remaining_trajectory(ctrl, moved)
+            for name in ("times", "states", "cop_velocities"):
+                got, want = getattr(a, name), getattr(b, name)
+                assert got.shape == want.shape and got.tobytes() == want.tobytes(), (age, name)

@@ -400,26 +400,34 @@ class MPCController:
         plan = self._plan
         assert plan is not None
         k0 = min(self._age, plan.horizon)
-        states = [state.com.copy()]
-        velocities = []
-        cop_velocities = plan.cop_velocities
-        for k in range(k0, plan.horizon):
-            if k > k0:
-                states.append(plan.com[k].copy())
-            velocities.append(cop_velocities[k])
-        last = plan.com[plan.horizon] if plan.horizon > k0 else state.com
+        H = plan.horizon
+        K = max(H - k0, N)  # the intervals: the plan's rest, then standing still to N
+        states = np.empty((K, 3, 2))
+        velocities = np.zeros((K, 2))
+        # the plan's rest: the state now, then the plan's instants k0+1..H-1
+        start = H - k0
+        if start > 0:
+            states[0] = state.com
+            states[1:start] = plan.com[k0 + 1:H]
+            velocities[:start] = plan.cop_velocities[k0:H]
+        last = plan.com[H] if H > k0 else state.com
         p = last[0] - last[2] / w**2
         e = last[0] - last[1] / w - p  # eta - p; the capture point is taken on the CoP
         beta = np.exp(-w * T)
-        start = len(velocities)
-        for m in range(N - start):
-            if m > 0 or start > 0:
-                ek = e * beta**m
-                states.append(np.stack([p + ek / 2.0, -w * ek / 2.0, w**2 * ek / 2.0]))
-            velocities.append(np.zeros(2))
-        states_arr = np.array(states[: len(velocities)])
-        times = state.time + T * np.arange(len(velocities) + 1)
-        return LIPMTrajectory(times=times, states=states_arr, cop_velocities=np.array(velocities), omega=w)
+        # standing still at p: c = p + e_m / 2, c_dot = -w e_m / 2, c_ddot = w^2 e_m / 2 with
+        # e_m = e beta^m (the first interval of a plan without rest is the state now)
+        if start == 0:
+            states[0] = state.com
+        m0 = 0 if start > 0 else 1
+        if K - start > m0:
+            decay = np.array([beta**m for m in range(m0, K - start)])
+            ek = e[None, :] * decay[:, None]
+            tail = states[start + m0:]
+            tail[:, 0] = p + ek / 2.0
+            tail[:, 1] = -w * ek / 2.0
+            tail[:, 2] = w**2 * ek / 2.0
+        times = state.time + T * np.arange(K + 1)
+        return LIPMTrajectory(times=times, states=states, cop_velocities=velocities, omega=w)
 
     def _ttd(self, state: RobotState, zones: DangerZones) -> float:
         if len(zones) == 0:
