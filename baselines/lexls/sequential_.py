@@ -243,7 +243,9 @@ def _final_cost(st: _State, lev: Any, reg: float, w2: Array, N2: float) -> tuple
 
 def _norm2(lev: Any, w2: Array) -> float:
     """The level's largest weighted squared row norm ``max w_i^2 |a_i|^2`` (1 if it is 0)."""
-    return float(np.max(w2 * np.sum(lev.A**2, axis=1), initial=0.0)) or 1.0
+    A = lev.A
+    # (np.max(w2 * np.sum(A**2, axis=1), initial=0.0): the same reductions, without the wrappers)
+    return float(np.maximum.reduce(w2 * np.add.reduce(A * A, axis=1), initial=0.0)) or 1.0
 
 
 def _ls_level(st: _State, lev: Any, opts: dict[str, Any],
@@ -405,11 +407,9 @@ def merged_attempt(problem: LexProblem, reg: float, widen: float) -> Array | Non
     rows_l = np.flatnonzero(ne)[fl]
     rows_u = np.flatnonzero(ne)[fu]
     meq = int(np.count_nonzero(is_eq))
-    # [equality rows; the other rows' lower bounds; their upper bounds (negated)]
-    C = np.empty((meq + rows_l.size + rows_u.size, A.shape[1]))
-    np.take(A, np.flatnonzero(is_eq), axis=0, out=C[:meq])
-    np.take(A, rows_l, axis=0, out=C[meq:meq + rows_l.size])
-    np.negative(A[rows_u], out=C[meq + rows_l.size:])
+    # [equality rows; the other rows' lower bounds; their upper bounds (negated)]: one gather
+    C = A[np.concatenate((np.flatnonzero(is_eq), rows_l, rows_u))]
+    np.negative(C[meq + rows_l.size:], out=C[meq + rows_l.size:])
     b = np.concatenate((lo[is_eq], lo_n[fl], -up_n[fu]))
     try:
         y, _ = _qp(P, q, C, b, meq)
