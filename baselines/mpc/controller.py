@@ -178,9 +178,9 @@ class MPCController:
             return state.com[0][None, :] + t[:, None] * np.asarray(reference_velocity)[None, :]
         plan = self._plan
         idx = self._age + np.arange(N + 1 + J)
-        out = plan.com[np.minimum(idx, plan.horizon), 0, :].copy()
-        beyond = idx > plan.horizon
-        if beyond.any():
+        out = plan.com[np.minimum(idx, plan.horizon), 0, :]  # (a new array: fancy indexing)
+        if self._age + N + J > plan.horizon:  # instants beyond the plan's end
+            beyond = idx > plan.horizon
             last = plan.com[plan.horizon]
             p_end = last[0] - last[2] / model.omega**2
             decay = np.exp(-model.omega * model.period * (idx[beyond] - plan.horizon))

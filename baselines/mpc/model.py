@@ -92,8 +92,6 @@ def per_instant_blocks() -> frozenset[str]:
     return frozenset(_PER_INSTANT)
 
 
-#: Unit directions of the regular octagon bounding a relative velocity (curb mode "relative"):
-#: ``d_m^T v <= r`` for all m keeps ``||v|| <= r / cos(pi / 8)``.
 def _build_kernel() -> Any:
     """The compiled build functions (:mod:`baselines.mpc._build_kernel`), imported on first use:
     importing this module does not import numba."""
@@ -107,6 +105,8 @@ def _build_kernel() -> Any:
 
 _KERNEL: Any = None
 
+#: Unit directions of the regular octagon bounding a relative velocity (curb mode "relative"):
+#: ``d_m^T v <= r`` for all m keeps ``||v|| <= r / cos(pi / 8)``.
 _OCTAGON = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], axis=1)
 
 
