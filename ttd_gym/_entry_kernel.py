@@ -199,11 +199,23 @@ def search(states, u, times, omega, omega2, centres, velocities, radii, growth, 
                  robot_radius, tol, split, steps)
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 def frozen(x: np.ndarray) -> np.ndarray:
-    """``x`` as a C-contiguous float64 array that is read-only (a view when it already is one).
+    """``x`` as a C-contiguous float64 array (at least 1-d) that is read-only: ``x`` itself when
+    it already is one, else a read-only view of it (of a copy if it is not C-contiguous float64).
 
     Every array argument of :func:`search` goes through this, so the kernel has one signature
     (numba compiles one specialisation per combination of writeable flags)."""
+    if type(x) is np.ndarray and x.dtype is _FLOAT64 and x.ndim:
+        flags = x.flags
+        if flags.c_contiguous:
+            if not flags.writeable:
+                return x
+            v = x.view()
+            v.setflags(write=False)
+            return v
     v = np.ascontiguousarray(x, dtype=np.float64).view()
     v.flags.writeable = False
     return v

@@ -41,6 +41,8 @@ def _is_real(value: Any) -> bool:
 
 def check_finite(name: str, value: Any) -> float:
     """Return ``value`` as a float, or raise if it is not a finite real number."""
+    if type(value) is float and math.isfinite(value):  # the common case, answered at once
+        return value
     if not _is_real(value):
         raise ConfigError(f"{name} must be a finite real number, got {value!r}")
     value = float(value)
@@ -122,11 +124,13 @@ def check_array(
         array = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ConfigError(f"{name} must be a numeric array of shape {shape}, got {value!r}") from None
-    if array.ndim != len(shape) or any(
-        want is not None and have != want for have, want in zip(array.shape, shape)
-    ):
-        raise ConfigError(f"{name} must have shape {shape}, got shape {array.shape}")
-    if finite and not np.all(np.isfinite(array)):
+    have = array.shape
+    if len(have) != len(shape):
+        raise ConfigError(f"{name} must have shape {shape}, got shape {have}")
+    for size, want in zip(have, shape):
+        if want is not None and size != want:
+            raise ConfigError(f"{name} must have shape {shape}, got shape {have}")
+    if finite and not np.isfinite(array).all():
         raise ConfigError(f"{name} must contain only finite values, got {array.tolist()!r}")
     return array
 
