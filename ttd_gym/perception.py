@@ -33,6 +33,7 @@ from ttd_gym.zones import DangerZones
 __all__ = ["perceive", "perceive_people", "draw_errors", "zone_contains", "crowd_zone_contains", "CONTAINMENT_TOL"]
 
 CONTAINMENT_TOL = 1e-9  # [m] rounding slack of the containment helpers
+_TWO_PI = 2.0 * math.pi
 
 
 def draw_errors(
@@ -43,16 +44,21 @@ def draw_errors(
     Consumes exactly ``rng.random((size, 4))`` whatever ``config`` says (see the module docstring).
     """
     uniforms = rng.random((size, 4))
-    angle_p = 2.0 * math.pi * uniforms[:, 0]
-    angle_v = 2.0 * math.pi * uniforms[:, 1]
+    angle_p = _TWO_PI * uniforms[:, 0]
+    angle_v = _TWO_PI * uniforms[:, 1]
     if config.error_model == "disc":
         mag_p = config.position_error * np.sqrt(uniforms[:, 2])
         mag_v = config.velocity_error * np.sqrt(uniforms[:, 3])
     else:
-        mag_p = np.full(size, config.position_error)
-        mag_v = np.full(size, config.velocity_error)
-    z_err = mag_p[:, None] * np.stack([np.cos(angle_p), np.sin(angle_p)], axis=1)
-    v_err = mag_v[:, None] * np.stack([np.cos(angle_v), np.sin(angle_v)], axis=1)
+        mag_p = config.position_error
+        mag_v = config.velocity_error
+    # magnitude times (cos, sin) of the angle, column by column
+    z_err = np.empty((size, 2))
+    v_err = np.empty((size, 2))
+    np.multiply(mag_p, np.cos(angle_p), out=z_err[:, 0])
+    np.multiply(mag_p, np.sin(angle_p), out=z_err[:, 1])
+    np.multiply(mag_v, np.cos(angle_v), out=v_err[:, 0])
+    np.multiply(mag_v, np.sin(angle_v), out=v_err[:, 1])
     return z_err, v_err
 
 
@@ -100,17 +106,22 @@ def perceive_people(
     true_positions = check_array("perceive positions", positions, (None, 2))
     velocities = check_array("perceive velocities", velocities, (true_positions.shape[0], 2))
     z_err, v_err = draw_errors(true_positions.shape[0], config, rng)
-    distance_sq = np.sum((true_positions - com) ** 2, axis=1)
-    seen = np.nonzero(distance_sq <= config.fov_radius**2)[0]
+    offset = true_positions - com
+    distance_sq = np.add.reduce(offset * offset, axis=1)
+    seen = (distance_sq <= config.fov_radius**2).nonzero()[0]
     count = seen.size
+    radii = np.empty(count)
+    radii.fill(person_radius + config.position_error)
+    growth = np.empty(count)
+    growth.fill(config.velocity_error)
     # every array below is computed from the checked inputs: the zones need no second check
     return DangerZones.trusted(
         time,
-        true_positions[seen] - z_err[seen],
-        velocities[seen] - v_err[seen],
-        np.full(count, person_radius + config.position_error),
-        np.full(count, config.velocity_error),
-        seen.astype(np.int64),
+        (true_positions - z_err)[seen],
+        (velocities - v_err)[seen],
+        radii,
+        growth,
+        seen.astype(np.int64, copy=False),
     )
 
 
