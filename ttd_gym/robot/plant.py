@@ -51,6 +51,19 @@ class RobotState:
             and np.array_equal(self.feet, other.feet)
         )
 
+    @classmethod
+    def _owning(cls, time: float, com: np.ndarray, feet: np.ndarray, phase: int) -> RobotState:
+        """A state that takes ``com`` (3, 2) and ``feet`` (2, 2), float64 arrays its caller has just
+        built and hands over (the plant's step): no copy, no check; they are made read-only."""
+        com.setflags(write=False)
+        feet.setflags(write=False)
+        state = object.__new__(cls)
+        object.__setattr__(state, "time", time)
+        object.__setattr__(state, "com", com)
+        object.__setattr__(state, "feet", feet)
+        object.__setattr__(state, "phase", phase)
+        return state
+
     @property
     def position(self) -> np.ndarray:
         """CoM position (2,) [m]."""
@@ -116,7 +129,7 @@ class Plant:
         lands and the gait instant does not move.
         """
         u = np.asarray(cop_velocity, dtype=np.float64)
-        if u.shape != (2,) or not np.all(np.isfinite(u)):
+        if u.shape != (2,) or not np.isfinite(u).all():
             raise ConfigError(f"cop_velocity must be a finite array of shape (2,), got {cop_velocity!r}")
         feet = state.feet.copy()
         transfer = advance and self.gait.is_transfer(state.phase)
@@ -126,7 +139,7 @@ class Plant:
                     f"the interval from gait instant {state.phase} lands a footstep: landing is required"
                 )
             landing = np.asarray(landing, dtype=np.float64)
-            if landing.shape != (2,) or not np.all(np.isfinite(landing)):
+            if landing.shape != (2,) or not np.isfinite(landing).all():
                 raise ConfigError(f"landing must be a finite array of shape (2,), got {landing!r}")
             side = self.gait.side(self.gait.foot(state.phase + 1))
             feet[side] = landing
@@ -136,8 +149,8 @@ class Plant:
                 "landing must be None"
             )
         T = self.discretisation.period
-        new_com = self.A @ state.com + np.outer(self.B, u)
-        if not np.all(np.isfinite(new_com)):
+        new_com = self.A @ state.com + self.B[:, None] * u  # B u^T (np.outer's products)
+        if not np.isfinite(new_com).all():
             raise SimulationError(f"the robot state diverged at t = {state.time + T:.3f} s")
         interval = LIPMTrajectory(
             times=np.array([state.time, state.time + T]),
@@ -145,11 +158,8 @@ class Plant:
             cop_velocities=u[None].copy(),
             omega=self.omega,
         )
-        new_state = RobotState(
-            time=state.time + T,
-            com=new_com,
-            feet=feet,
-            phase=state.phase + 1 if advance else state.phase,
+        new_state = RobotState._owning(
+            state.time + T, new_com, feet, state.phase + 1 if advance else state.phase
         )
         return new_state, interval
 
