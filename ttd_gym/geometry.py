@@ -65,6 +65,7 @@ __all__ = [
     "first_contact",
     "first_contact_motion",
     "clearance_motion",
+    "contact_and_clearance_motion",
     "first_entry",
     "clearance",
     "DEFAULT_TOL",
@@ -158,6 +159,75 @@ def _split_points(a: float, b: float) -> np.ndarray:
     return points
 
 
+_KERNELS: list = []  # the compiled modules (_entry_kernel, _clearance_kernel), imported on first use
+
+
+def _kernels() -> list:
+    """``[_entry_kernel, _clearance_kernel]``, imported (numba with them) on the first call."""
+    if not _KERNELS:
+        from ttd_gym import _clearance_kernel, _entry_kernel
+
+        _KERNELS[:] = [_entry_kernel, _clearance_kernel]
+    return _KERNELS
+
+
+class _KernelTrajectory:
+    """A trajectory's arrays as the compiled kernels take them (read-only C-contiguous float64,
+    :func:`ttd_gym._entry_kernel.frozen`), made once for every search and screen of one trajectory."""
+
+    __slots__ = ("trajectory", "states", "u", "times", "omega", "omega2", "start", "end")
+
+    def __init__(self, trajectory: LIPMTrajectory) -> None:
+        frozen = _kernels()[0].frozen
+        self.trajectory = trajectory
+        self.states = frozen(trajectory.states)
+        self.u = frozen(trajectory.cop_velocities)
+        self.times = frozen(trajectory.times)
+        self.omega = float(trajectory.omega)
+        self.omega2 = self.omega**2
+        self.start = trajectory.start
+        self.end = trajectory.end
+
+
+def _entry_search(
+    track: _KernelTrajectory,
+    centres: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    growth: np.ndarray,
+    t_ref: float,
+    robot_radius: float,
+    tol: float,
+    t_start: float,
+    t_end: float,
+) -> tuple[float, int] | None:
+    """:meth:`_Balls.search` on a :class:`_KernelTrajectory` (the balls' arrays float64, P >= 1)."""
+    kernel = _kernels()[0]
+    c = kernel.frozen
+    found, t, j = kernel.search(
+        track.states, track.u, track.times, track.omega, track.omega2, c(centres), c(velocities), c(radii),
+        c(growth), float(t_ref), float(robot_radius), float(tol), float(t_start), float(t_end), _SPLIT,
+    )
+    return (float(t), int(j)) if found else None
+
+
+_CONSTANT_ARRAYS: dict[tuple[int, float], np.ndarray] = {}  # _filled's cache
+
+
+def _filled(size: int, value: float) -> np.ndarray:
+    """A read-only ``np.full(size, value)`` (a person's radius, a growth of 0), shared by the
+    searches that ask for the same one."""
+    key = (size, value, math.copysign(1.0, value))  # 0.0 and -0.0 apart
+    array = _CONSTANT_ARRAYS.get(key)
+    if array is None:
+        if len(_CONSTANT_ARRAYS) >= 256:
+            _CONSTANT_ARRAYS.clear()
+        array = np.full(size, value)
+        array.setflags(write=False)
+        _CONSTANT_ARRAYS[key] = array
+    return array
+
+
 class _Balls:
     """Moving balls and the certified first-entry search against one trajectory."""
 
@@ -183,7 +253,12 @@ class _Balls:
         self.t_ref = t_ref
         self.robot_radius = robot_radius
         self.tol = tol
-        self.rate = _norm(velocities) + growth  # ball part of the Lipschitz constant
+
+    @property
+    def rate(self) -> np.ndarray:
+        """The ball part (P,) of the Lipschitz constant, ``|velocity_j| + growth_j`` (the NumPy
+        search's; the compiled search computes its own)."""
+        return _norm(self.velocities) + self.growth
 
     def gaps(self, positions: np.ndarray, t: np.ndarray, people: np.ndarray | None) -> np.ndarray:
         """``f_j`` (n, A) at times ``t`` (n,) for the CoM ``positions`` (n, 2) and balls ``people``
@@ -369,20 +444,19 @@ def first_danger(
     trajectory = _check_trajectory("time_to_danger", trajectory)
     if not isinstance(zones, DangerZones):
         raise ConfigError(f"time_to_danger: zones must be DangerZones, got {type(zones).__name__}")
-    if zones.time < trajectory.start - _BOUNDARY_SLACK or zones.time > trajectory.end + _BOUNDARY_SLACK:
+    t0, t1 = trajectory.start, trajectory.end
+    if zones.time < t0 - _BOUNDARY_SLACK or zones.time > t1 + _BOUNDARY_SLACK:
         raise ConfigError(
-            f"time_to_danger: zones.time = {zones.time} must lie inside the trajectory "
-            f"[{trajectory.start}, {trajectory.end}]"
+            f"time_to_danger: zones.time = {zones.time} must lie inside the trajectory [{t0}, {t1}]"
         )
     robot_radius = check_nonnegative("time_to_danger robot_radius", robot_radius)
     tol = check_positive("time_to_danger tol", tol)
     if len(zones) == 0:
         return math.inf, None
     # the zones' arrays are validated float64 (P, 2), (P,) by DangerZones, the window by the check above
-    start = float(min(max(zones.time, trajectory.start), trajectory.end))
-    balls = _Balls(trajectory, zones.centres, zones.velocities, zones.radii, zones.growth, float(zones.time),
-                   robot_radius, tol)
-    hit = balls.search(start, trajectory.end)
+    start = float(min(max(zones.time, t0), t1))
+    hit = _entry_search(_KernelTrajectory(trajectory), zones.centres, zones.velocities, zones.radii, zones.growth,
+                        float(zones.time), robot_radius, tol, start, t1)
     if hit is None:
         return math.inf, None
     return max(hit[0] - zones.time, 0.0), int(zones.ids[hit[1]])
@@ -418,7 +492,8 @@ def first_contact(
     tol = check_positive("first_contact tol", tol)
     a, b = _window("first_entry", trajectory, t_start, t_end)
     return _first_contact_pieces(
-        trajectory, [(a, b, 0.0, crowd.positions, crowd.velocities)], crowd.radius, robot_radius, tol
+        _KernelTrajectory(trajectory), [(a, b, 0.0, crowd.positions, crowd.velocities)], crowd.radius,
+        robot_radius, tol,
     )
 
 
@@ -440,15 +515,20 @@ def first_contact_motion(
     robot_radius = check_nonnegative("first_contact_motion robot_radius", robot_radius)
     tol = check_positive("first_contact_motion tol", tol)
     _window("first_contact_motion", trajectory, motion.start, motion.end)
+    return _first_contact_on(_KernelTrajectory(trajectory), motion, robot_radius, tol)
+
+
+def _first_contact_on(track: _KernelTrajectory, motion: PeopleMotion, robot_radius: float, tol: float) -> Contact | None:
+    """:func:`first_contact_motion` once its arguments and window are checked."""
     pieces = [
         (float(motion.times[k]), float(motion.times[k + 1]), float(motion.t_ref[k]), motion.origins[k], motion.velocities[k])
         for k in range(motion.pieces)
     ]
-    return _first_contact_pieces(trajectory, pieces, motion.radius, robot_radius, tol)
+    return _first_contact_pieces(track, pieces, motion.radius, robot_radius, tol)
 
 
 def _first_contact_pieces(
-    trajectory: LIPMTrajectory,
+    track: _KernelTrajectory,
     pieces: list[tuple[float, float, float, np.ndarray, np.ndarray]],
     person_radius: float,
     robot_radius: float,
@@ -457,17 +537,19 @@ def _first_contact_pieces(
     """First contact over consecutive pieces ``(start, end, t_ref, origins, velocities)``, each inside
     the trajectory; ``robot_radius`` and ``tol`` already validated."""
     for start, end, t_ref, origins, velocities in pieces:
+        centres = np.asarray(origins, dtype=np.float64).reshape(-1, 2)
         z = origins.shape[0]
-        balls = _Balls(
-            trajectory, np.asarray(origins, dtype=np.float64).reshape(-1, 2),
-            np.asarray(velocities, dtype=np.float64).reshape(-1, 2), np.full(z, person_radius), np.zeros(z),
-            float(t_ref), robot_radius, tol,
+        if centres.shape[0] == 0:
+            continue
+        hit = _entry_search(
+            track, centres, np.asarray(velocities, dtype=np.float64).reshape(-1, 2), _filled(z, person_radius),
+            _filled(z, 0.0), float(t_ref), robot_radius, tol, float(max(start, track.start)),
+            float(min(end, track.end)),
         )
-        hit = balls.search(float(max(start, trajectory.start)), float(min(end, trajectory.end)))
         if hit is None:
             continue
         time, person = hit
-        state = trajectory.state(np.array(time))
+        state = track.trajectory.state(np.array(time))
         c, c_dot = state[0], state[1]
         z_pos = origins[person] + velocities[person] * (time - t_ref)
         rel_v = c_dot - velocities[person]
@@ -520,10 +602,11 @@ class _PairGap:
     piece, in plain floats (the refinement handles a few pairs: a NumPy operation on one element
     costs as much as a whole evaluation in floats), with the closed forms of :func:`_propagate_many`."""
 
-    __slots__ = ("w", "start", "c", "u", "o", "v", "ref")
+    __slots__ = ("w", "w2", "start", "c", "u", "o", "v", "ref")
 
     def __init__(self, trajectory: LIPMTrajectory, people: _LinearPieces, k: int, p: int, j: int) -> None:
         self.w = float(trajectory.omega)
+        self.w2 = self.w**2
         self.start = float(trajectory.times[k])
         self.c = np.asarray(trajectory.states[k], dtype=np.float64).reshape(-1).tolist()  # cx cy vx vy ax ay
         self.u = np.asarray(trajectory.cop_velocities[k], dtype=np.float64).tolist()
@@ -536,15 +619,20 @@ class _PairGap:
         w = self.w
         cx, cy, vx, vy, ax, ay = self.c
         ux, uy = self.u
+        ox, oy = self.o
+        px, py = self.v
         tau = t - self.start
-        ch, sh = math.cosh(w * tau), math.sinh(w * tau)
-        f1, f2, f3 = sh / w, (ch - 1.0) / w**2, tau - sh / w
+        wt = w * tau
+        ch, sh = math.cosh(wt), math.sinh(wt)
+        f1 = sh / w
+        f2, f3 = (ch - 1.0) / self.w2, tau - f1
         s = t - self.ref
-        dx = cx + vx * f1 + ax * f2 + ux * f3 - (self.o[0] + self.v[0] * s)
-        dy = cy + vy * f1 + ay * f2 + uy * f3 - (self.o[1] + self.v[1] * s)
-        cvx, cvy = vx * ch + ax * f1 + ux * (1.0 - ch), vy * ch + ay * f1 + uy * (1.0 - ch)
+        dx = cx + vx * f1 + ax * f2 + ux * f3 - (ox + px * s)
+        dy = cy + vy * f1 + ay * f2 + uy * f3 - (oy + py * s)
+        one_ch = 1.0 - ch
+        cvx, cvy = vx * ch + ax * f1 + ux * one_ch, vy * ch + ay * f1 + uy * one_ch
         cax, cay = (vx - ux) * w * sh + ax * ch, (vy - uy) * w * sh + ay * ch
-        return dx * dx + dy * dy, dx, dy, cvx - self.v[0], cvy - self.v[1], cvx, cvy, cax, cay
+        return dx * dx + dy * dy, dx, dy, cvx - px, cvy - py, cvx, cvy, cax, cay
 
     def bounds(self, dt: float, ea: tuple[float, ...], g_b: float) -> tuple[float, float, float]:
         """``(lower bound on g, lower bound on g'', upper bound on g'')`` over ``[a, a + dt]`` from
@@ -626,7 +714,13 @@ def _refine(gap: _PairGap, a: float, b: float, best: float, tol: float) -> float
     return best
 
 
-def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarray, tol: float | None) -> float:
+def _min_distance(
+    trajectory: LIPMTrajectory,
+    people: _LinearPieces,
+    t: np.ndarray,
+    tol: float | None,
+    track: _KernelTrajectory | None = None,
+) -> float:
     """The minimum centre-to-centre distance [m] between the CoM and the people.
 
     ``t`` (sorted, both ends of the window, every interior people boundary): with ``tol=None`` the
@@ -644,25 +738,26 @@ def _min_distance(trajectory: LIPMTrajectory, people: _LinearPieces, t: np.ndarr
 
     The samples, the brackets' end values and the screen are compiled
     (:mod:`ttd_gym._clearance_kernel`, the arithmetic of :func:`_min_distance_numpy` bit for bit);
-    the refinement of the screened pairs runs in Python floats.
+    the refinement of the screened pairs runs in Python floats. ``track``: the trajectory's
+    :class:`_KernelTrajectory` when the caller has made it already.
     """
-    from ttd_gym import _clearance_kernel
-
-    f = _clearance_kernel.frozen
-    omega = float(trajectory.omega)
-    best, stop, ta, tb, k, p, pairs_i, pairs_j, pairs_screen = _clearance_kernel.screen(
-        f(trajectory.states), f(trajectory.cop_velocities), f(trajectory.times), omega, omega**2, f(people.times),
-        f(people.t_ref), f(people.origins), f(people.velocities), f(t), -1.0 if tol is None else float(tol),
+    kernel = _kernels()[1]
+    f = kernel.frozen
+    if track is None:
+        track = _KernelTrajectory(trajectory)
+    best, stop, ta, tb, k, p, pairs_i, pairs_j, pairs_screen = kernel.screen(
+        track.states, track.u, track.times, track.omega, track.omega2, f(people.times), f(people.t_ref),
+        f(people.origins), f(people.velocities), f(t), -1.0 if tol is None else float(tol),
     )
     if stop:
         return float(best)
     best = float(best)
-    for n in range(pairs_i.shape[0]):
-        if pairs_screen[n] >= best - tol:
+    ta, tb, k, p = ta.tolist(), tb.tolist(), k.tolist(), p.tolist()
+    for value, bracket, person in zip(pairs_screen.tolist(), pairs_i.tolist(), pairs_j.tolist(), strict=True):
+        if value >= best - tol:
             continue
-        bracket = int(pairs_i[n])
-        gap = _PairGap(trajectory, people, int(k[bracket]), int(p[bracket]), int(pairs_j[n]))
-        best = _refine(gap, float(ta[bracket]), float(tb[bracket]), best, tol)
+        gap = _PairGap(trajectory, people, k[bracket], p[bracket], person)
+        best = _refine(gap, ta[bracket], tb[bracket], best, tol)
     return best
 
 
@@ -734,9 +829,26 @@ def _clearance_common(
     return trajectory, robot_radius, dt, tol
 
 
+_SAMPLE_STEPS: dict[int, np.ndarray] = {}  # _sample_times's np.arange(count + 1), read-only
+
+
 def _sample_times(a: float, b: float, dt: float) -> np.ndarray:
+    """``np.linspace(a, b, count + 1)`` with the smallest ``count >= 1`` whose step is ``<= dt``
+    (to 1e-9 of a step), with linspace's arithmetic (``a + i (b - a) / count``, ``b`` last)."""
     count = max(1, math.ceil((b - a) / dt - 1e-9))
-    return np.linspace(a, b, count + 1)
+    step = (b - a) / count
+    steps = _SAMPLE_STEPS.get(count)
+    if steps is None:
+        if step == 0.0 or count > 4096 or len(_SAMPLE_STEPS) >= 64:  # linspace's own subnormal step; rare counts
+            return np.linspace(a, b, count + 1)
+        steps = _SAMPLE_STEPS[count] = np.arange(count + 1, dtype=np.float64)
+        steps.setflags(write=False)
+    elif step == 0.0:
+        return np.linspace(a, b, count + 1)
+    points = steps * step
+    points += a
+    points[-1] = b
+    return points
 
 
 def clearance(
@@ -790,14 +902,38 @@ def clearance_motion(
     if not isinstance(motion, PeopleMotion):
         raise ConfigError(f"clearance_motion: motion must be a PeopleMotion, got {type(motion).__name__}")
     a, b = _window("clearance_motion", trajectory, motion.start, motion.end)
+    return _clearance_on(_KernelTrajectory(trajectory), motion, a, b, robot_radius, dt, tol)
+
+
+def _clearance_on(
+    track: _KernelTrajectory, motion: PeopleMotion, a: float, b: float, robot_radius: float, dt: float,
+    tol: float | None,
+) -> float:
+    """:func:`clearance_motion` over its window ``[a, b]`` once its arguments are checked."""
     if len(motion) == 0:
         return math.inf
     t = _sample_times(a, b, dt)
     if motion.pieces > 1:
         t = np.union1d(t, motion.times[1:-1])
     pieces = _LinearPieces(motion.times, motion.t_ref, motion.origins, motion.velocities)
-    distance = _min_distance(trajectory, pieces, t, tol)
+    distance = _min_distance(track.trajectory, pieces, t, tol, track)
     return float(distance - robot_radius - motion.radius)
+
+
+def contact_and_clearance_motion(
+    trajectory: LIPMTrajectory, motion: PeopleMotion, robot_radius: float
+) -> tuple[Contact | None, float]:
+    """``(first_contact_motion(...), clearance_motion(...))`` of ``trajectory`` against ``motion``
+    at the default tolerances and sample step (what the world computes at every step), with the
+    arguments checked once and the trajectory's arrays made ready for the compiled kernels once."""
+    if not isinstance(motion, PeopleMotion):
+        raise ConfigError(f"first_contact_motion: motion must be a PeopleMotion, got {type(motion).__name__}")
+    trajectory = _check_trajectory("first_contact_motion", trajectory)
+    robot_radius = check_nonnegative("first_contact_motion robot_radius", robot_radius)
+    a, b = _window("first_contact_motion", trajectory, motion.start, motion.end)
+    track = _KernelTrajectory(trajectory)
+    contact = _first_contact_on(track, motion, robot_radius, DEFAULT_TOL)
+    return contact, _clearance_on(track, motion, a, b, robot_radius, 0.01, DEFAULT_CLEARANCE_TOL)
 
 
 @dataclass(frozen=True)
@@ -873,7 +1009,8 @@ def contacts_motion(
             time, j = hit
             person = int(free[j])
             found = _first_contact_pieces(
-                trajectory, [(time, end, t_ref, origins[person : person + 1], velocities[person : person + 1])],
+                _KernelTrajectory(trajectory),
+                [(time, end, t_ref, origins[person : person + 1], velocities[person : person + 1])],
                 motion.radius, robot_radius, tol,
             )
             if found is None:  # the entry found in the subset, measured on the person alone

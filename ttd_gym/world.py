@@ -34,9 +34,9 @@ from ttd_gym.crowd_models import (
     crowd_model_config,
     make_crowd_model,
 )
-from ttd_gym.crowd_models.blind import BlindConfig
+from ttd_gym.crowd_models.blind import BlindConfig, BlindCrowd
 from ttd_gym.errors import ConfigError, SimulationError
-from ttd_gym.geometry import Contact, clearance_motion, first_contact_motion
+from ttd_gym.geometry import Contact, contact_and_clearance_motion
 from ttd_gym.perception import perceive_people
 from ttd_gym.robot.lipm import LIPMTrajectory
 from ttd_gym.robot.plant import Plant, RobotState
@@ -141,9 +141,7 @@ class World:
             raise SimulationError(f"controller {getattr(controller, 'name', controller)!r} returned a NaN Time to Danger")
         new_state, interval = self.plant.step(state, cs.cop_velocity, cs.landing, cs.advance)
         people = self.crowd_model.advance(interval, interval.start, interval.end)
-        radius = self.config.robot.radius
-        contact = first_contact_motion(interval, people, radius)
-        clear = clearance_motion(interval, people, radius)
+        contact, clear = contact_and_clearance_motion(interval, people, self.config.robot.radius)
         self._state = new_state
         self._track_burden(people)
         self._zones = self._perceive()
@@ -202,11 +200,13 @@ class World:
         return self._crowd.positions + self._crowd.velocities * t[..., None, None]
 
     def _track_burden(self, people: PeopleMotion) -> None:
-        if len(people) == 0:
+        if len(people) == 0 or type(self.crowd_model) is BlindCrowd:
+            # the blind crowd's motion is its free motion with the same arithmetic (one piece
+            # referred to t = 0, the crowd's own arrays): every deviation is exactly 0
             return
-        actual = people.breakpoints()
-        deviation = np.linalg.norm(actual - self._free_positions(people.times), axis=2)
-        self._max_deviation = np.maximum(self._max_deviation, np.max(deviation, axis=0))
+        offset = people.breakpoints() - self._free_positions(people.times)
+        deviation = np.sqrt(np.add.reduce(offset * offset, axis=2))  # np.linalg.norm(offset, axis=2)
+        self._max_deviation = np.maximum(self._max_deviation, np.maximum.reduce(deviation, axis=0))
 
     def burden(self) -> PeopleBurden:
         """The people's burden up to now (see :class:`PeopleBurden`)."""
