@@ -17,10 +17,11 @@ __all__ = ["MPCPolicy", "Strategy", "make", "names", "register_strategy", "strat
 
 def warm_up() -> float:
     """Compile (or load from numba's cache) every kernel an MPC episode runs: the default
-    ``activeset`` solver and the env's geometry; returns the seconds it took. A parent process
-    calls it before starting workers, so that on a fresh installation they load the cache
-    instead of each compiling."""
+    ``activeset`` solver, the MPC's collision rows and the env's geometry; returns the seconds it
+    took. A parent process calls it before starting workers, so that on a fresh installation
+    they load the cache instead of each compiling."""
     from baselines.lexls.activeset_ import warm_up as warm_up_solver
+    from baselines.mpc._build_kernel import warm_up as warm_up_build
     from ttd_gym.geometry import warm_up as warm_up_geometry
 
-    return warm_up_solver() + warm_up_geometry()
+    return warm_up_solver() + warm_up_build() + warm_up_geometry()

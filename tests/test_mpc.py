@@ -572,3 +572,30 @@ def test_remaining_trajectory_is_the_instant_by_instant_one(preset_name):
             for name in ("times", "states", "cop_velocities"):
                 got, want = getattr(a, name), getattr(b, name)
                 assert got.shape == want.shape and got.tobytes() == want.tobytes(), (age, name)
+
+
+def test_warm_up_compiles_the_signature_the_mpc_calls():
+    """baselines.warm_up compiles the collision rows for the argument types of the MPC's own call
+    (read-only zones, state and cached maps), so that workers started after it only load the
+    cache instead of compiling a second signature (in a fresh process: this one's earlier tests
+    may have compiled other signatures)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, baselines, gymnasium as gym, ttd_gym\n"
+        "from baselines.mpc import _build_kernel as k\n"
+        "baselines.warm_up()\n"
+        "after_warm_up = len(k.collision_rows.signatures)\n"
+        "env = gym.make('ttd_gym/CrowdWalk-v0', controller='mpc_ttd', crowd_size=16,\n"
+        "               position_error=0.15, velocity_error=0.05)\n"
+        "env.reset(seed=3)\n"
+        "seen = 0\n"
+        "for _ in range(20):\n"
+        "    env.step(np.zeros(2, np.float32))\n"
+        "    seen = max(seen, len(env.unwrapped.world.zones))\n"
+        "print(after_warm_up, len(k.collision_rows.signatures), seen > 0)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    # one signature after the warm-up and still one after steps that built collision rows
+    assert out.stdout.split() == ["1", "1", "True"], out.stdout + out.stderr

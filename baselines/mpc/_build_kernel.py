@@ -75,3 +75,22 @@ def collision_rows(now: float, ahead: Array, tail_ahead: Array, t0: float, centr
             for q in range(n):
                 A3[i, p, q] = nx * mx[i, q] + ny * my[i, q]
     return normal, A3, L2
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) this module's functions; returns the seconds it took
+    (a parent process calls it before starting workers, :func:`baselines.warm_up`)."""
+    import time
+
+    def frozen(a: Array) -> Array:
+        a.setflags(write=False)
+        return a
+
+    t = time.perf_counter()
+    # the argument types of MPCModel.collision_rows' call (the zones', the state's and the
+    # cached maps' arrays are read-only): the signature it compiles is the one the MPC uses
+    collision_rows(0.0, np.ones(1), np.ones(1), 0.0, frozen(np.zeros((1, 2))),
+                   frozen(np.zeros((1, 2))), frozen(np.ones(1)), frozen(np.zeros(1)), 0.3, 0.01,
+                   np.ones((3, 2)), frozen(np.zeros(2)), frozen(np.zeros((2, 3))),
+                   frozen(np.zeros((2, 3))), np.zeros(2), np.zeros(2), 0.0, 0.0, np.ones(1))
+    return time.perf_counter() - t
