@@ -47,6 +47,7 @@ load it); :func:`warm_up` compiles it explicitly.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -115,7 +116,7 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     t0 = time.perf_counter()
     for key in ("reg", "rank_tol", "rcond", "dual_tol", "decrease_tol", "gram_tol"):
         v = options[key]
-        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             raise ProblemError(f"option {key}={v!r} must be a finite number >= 0")
     if not (isinstance(options["max_iter"], int) and options["max_iter"] >= 1):
         raise ProblemError(f"option max_iter={options['max_iter']!r} must be an int >= 1")
@@ -125,7 +126,7 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
         # the common MPC step: every level but the last can be met at once, and one QP (the
         # sequential backend's first, the same bits) is the answer
         x = sequential_.merged_attempt(problem, float(options["reg"]), sequential_.OPTIONS["widen"])
-        if x is not None and np.all(np.isfinite(x)):
+        if x is not None and np.isfinite(x).all():
             return make_solution(problem, x, status="optimal", iterations=1,
                                  solve_time=time.perf_counter() - t0, backend="activeset",
                                  extras={"merged": True, "level_iterations": (), "widened": 0})
