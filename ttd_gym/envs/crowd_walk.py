@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -43,6 +43,20 @@ __all__ = ["CrowdWalkEnv", "OBSERVATION_FIELDS", "ZONE_FIELDS", "REWARD_WEIGHTS"
 
 _RENDER_MODES = ("rgb_array", "human")
 _SUPPORT_NAMES = {LEFT: "left", DOUBLE_SUPPORT: "double"}
+_NO_SLOTS = ZoneSlots(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))  # no zone observed
+for _array in (_NO_SLOTS.rel, _NO_SLOTS.velocities, _NO_SLOTS.radii, _NO_SLOTS.growth):
+    _array.setflags(write=False)
+del _array
+
+
+class _Constants(NamedTuple):
+    """What :meth:`CrowdWalkEnv._constants` derives from one ``EnvConfig``."""
+
+    config: EnvConfig
+    weights: dict[str, float]
+    progress_scale: float
+    horizon_time: float
+    max_steps: int
 
 
 class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -262,6 +276,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         self._touching: np.ndarray | None = None  # continue_after_collision: who touches the robot now
         self._contacts: tuple[int, float, float] = (0, 0.0, 0.0)  # (begun, time [s], worst closing [m/s])
         self._renderer: Any = None
+        self._derived: _Constants | None = None  # _constants()'s cache
         self._cop_trail: list[np.ndarray] = []
         self._footsteps: list[np.ndarray] = []
         #: Wall-clock timings of the last step (not simulated content, so not in ``info``).
@@ -340,10 +355,10 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         a = _action_array(action)
         if a.shape != (2,):
             raise ConfigError(f"action must have shape (2,), got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ConfigError(f"action must be finite, got {a.tolist()!r}")
         clipped = np.clip(a, -1.0, 1.0)
-        v_ref = self._reference + self.max_adjustment * clipped
+        v_ref = self._reference + self.config.max_adjustment * clipped
 
         state = self.world.state
         result: WorldStep = self.world.step(self.controller, v_ref)
@@ -366,7 +381,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
 
         rewards = self._rewards(state, new_state, cs, clipped, contact is not None)
         terminated = contact is not None and not self.continue_after_collision
-        truncated = (not terminated) and self._steps >= self.max_steps
+        truncated = (not terminated) and self._steps >= self._constants().max_steps
         self._done = terminated or truncated
         info = self._info(contact=contact, clearance_value=result.clearance, rewards=rewards)
         if self.render_mode == "human":
@@ -449,56 +464,69 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
             raise SimulationError("CrowdWalkEnv used before reset(); call reset() first")
         return state, crowd, zones
 
+    def _constants(self) -> _Constants:
+        """The configuration's derived values used at every step, computed once per ``config``."""
+        constants = self._derived
+        if constants is None or constants.config is not self.config:
+            config = self.config
+            constants = self._derived = _Constants(
+                config, config.weights, config.progress_scale, config.horizon_time, config.max_steps
+            )
+        return constants
+
     def _observation(self) -> np.ndarray:
         state, _, zones = self._require_reset()
-        centre = self.plant.support_centre(state)
-        side = self.plant.stance_foot(state)
+        plant = self.world.plant
+        centre = plant.support_centre(state)
+        side = plant.stance_foot(state)
         support = 0.0 if side == DOUBLE_SUPPORT else (1.0 if side == LEFT else -1.0)
         cs = self._last
         if cs is None:
             ttd_scaled, ttd_inf, fallback, viol = 1.0, 1.0, 0.0, (0.0, 0.0, 0.0)
         else:
+            horizon_time = self._constants().horizon_time
             ttd_inf = 1.0 if math.isinf(cs.ttd) else 0.0
-            ttd_scaled = min(max(cs.ttd, 0.0), self.horizon_time) / self.horizon_time
+            ttd_scaled = min(max(cs.ttd, 0.0), horizon_time) / horizon_time
             fallback = 1.0 if cs.fallback else 0.0
             viol = _violation_summary(cs.violations)
         snapshot = Snapshot(
             velocity=state.velocity,
             com_rel_support=state.position - centre,
-            capture_rel_support=self.plant.capture_point(state) - centre,
+            capture_rel_support=plant.capture_point(state) - centre,
             reference_velocity=self._v_ref,
             support=support,
-            time_fraction=min(state.time / self.max_time, 1.0),
+            time_fraction=min(state.time / self.config.max_time, 1.0),
             ttd_scaled=ttd_scaled,
             ttd_infinite=ttd_inf,
             fallback=fallback,
             violations=viol,
         )
-        k = self.observed_zones
+        k = self.config.observed_zones
         if len(zones) and k:
             rel = zones.centres - state.position
             order = np.lexsort((zones.ids, np.hypot(rel[:, 0], rel[:, 1])))[:k]
             slots = ZoneSlots(
                 rel=rel[order],
                 velocities=zones.velocities[order],
-                radii=zones.radii[order] + zones.growth[order] * (state.time - zones.time),
+                radii=(zones.radii + zones.growth * (state.time - zones.time))[order],
                 growth=zones.growth[order],
             )
         else:
-            slots = ZoneSlots(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+            slots = _NO_SLOTS
         obs = build_observation(snapshot, slots, k)
-        return np.clip(obs, self._low, self._high).astype(np.float32)
+        return np.clip(obs, self._low, self._high, out=obs).astype(np.float32)
 
     def _rewards(
         self, before: RobotState, after: RobotState, cs: ControlStep, action: np.ndarray, collided: bool
     ) -> dict[str, float]:
-        w = self.config.weights
-        ttd_scaled = min(max(cs.ttd, 0.0), self.horizon_time) / self.horizon_time
+        constants = self._constants()
+        w, horizon_time = constants.weights, constants.horizon_time
+        ttd_scaled = min(max(cs.ttd, 0.0), horizon_time) / horizon_time
         return {
-            "progress": w["progress"] * float(after.position[0] - before.position[0]) / self.config.progress_scale,
+            "progress": w["progress"] * float(after.position[0] - before.position[0]) / constants.progress_scale,
             "collision": -w["collision"] if collided else 0.0,
             "ttd": w["ttd"] * ttd_scaled,
-            "action": -w["action"] * float(np.mean(action**2)),
+            "action": -w["action"] * float(np.add.reduce(action * action) / action.size),  # mean(action ** 2)
         }
 
     def _info(self, contact: Any, clearance_value: float, rewards: dict[str, float]) -> dict[str, Any]:
@@ -578,19 +606,21 @@ def _action_array(action: Any) -> np.ndarray:
     return raw.astype(np.float64)
 
 
+def _scale_violation(x: float) -> float:
+    """``min(log1p(max(x, 0)), cap)``; NaN -> cap."""
+    if math.isnan(x):
+        return VIOLATION_CAP
+    return min(math.log1p(max(x, 0.0)), VIOLATION_CAP)
+
+
 def _violation_summary(violations: np.ndarray) -> tuple[float, float, float]:
     """(first level, sum of the middle levels, last level), log1p-scaled, capped; NaN -> cap."""
     v = np.asarray(violations, dtype=np.float64).reshape(-1)
     if v.size == 0:
         return (0.0, 0.0, 0.0)
-
-    def scale(x: float) -> float:
-        if math.isnan(x):
-            return VIOLATION_CAP
-        return min(math.log1p(max(x, 0.0)), VIOLATION_CAP)
-
-    middle = float(np.sum(v[1:-1])) if v.size > 2 else 0.0
-    return (scale(float(v[0])), scale(middle), scale(float(v[-1])) if v.size > 1 else 0.0)
+    middle = float(np.add.reduce(v[1:-1])) if v.size > 2 else 0.0  # np.sum's reduction
+    first, last = float(v[0]), float(v[-1])
+    return (_scale_violation(first), _scale_violation(middle), _scale_violation(last) if v.size > 1 else 0.0)
 
 
 def _plan_path(plan: Plan, now: float, samples: int = 60) -> np.ndarray:

@@ -147,10 +147,12 @@ def observation_bounds(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
 
 def build_observation(snapshot: Snapshot, slots: ZoneSlots, observed_zones: int) -> np.ndarray:
     """The unclipped float64 observation vector of ``snapshot`` and ``slots``."""
-    head = np.array([f.extract(snapshot) for f in OBSERVATION_TABLE], dtype=np.float64)
-    table = np.zeros((observed_zones, len(ZONE_TABLE)))
+    head, width = len(OBSERVATION_TABLE), len(ZONE_TABLE)
+    obs = np.zeros(head + observed_zones * width)
+    obs[:head] = [f.extract(snapshot) for f in OBSERVATION_TABLE]
     n = len(slots.radii)
     if n:
+        table = obs[head:].reshape(observed_zones, width)  # a view: the zone slots, row by row
         for i, f in enumerate(ZONE_TABLE):
             table[:n, i] = f.extract(slots)
-    return np.concatenate([head, table.reshape(-1)])
+    return obs
