@@ -46,19 +46,21 @@ def draw_errors(
     uniforms = rng.random((size, 4))
     angle_p = _TWO_PI * uniforms[:, 0]
     angle_v = _TWO_PI * uniforms[:, 1]
-    if config.error_model == "disc":
-        mag_p = config.position_error * np.sqrt(uniforms[:, 2])
-        mag_v = config.velocity_error * np.sqrt(uniforms[:, 3])
+    if config.error_model == "disc":  # one magnitude per person, (size, 1)
+        mag_p = (config.position_error * np.sqrt(uniforms[:, 2]))[:, None]
+        mag_v = (config.velocity_error * np.sqrt(uniforms[:, 3]))[:, None]
     else:
         mag_p = config.position_error
         mag_v = config.velocity_error
-    # magnitude times (cos, sin) of the angle, column by column
+    # (cos, sin) of each angle, column by column, times its magnitude
     z_err = np.empty((size, 2))
     v_err = np.empty((size, 2))
-    np.multiply(mag_p, np.cos(angle_p), out=z_err[:, 0])
-    np.multiply(mag_p, np.sin(angle_p), out=z_err[:, 1])
-    np.multiply(mag_v, np.cos(angle_v), out=v_err[:, 0])
-    np.multiply(mag_v, np.sin(angle_v), out=v_err[:, 1])
+    z_err[:, 0] = np.cos(angle_p)
+    z_err[:, 1] = np.sin(angle_p)
+    v_err[:, 0] = np.cos(angle_v)
+    v_err[:, 1] = np.sin(angle_v)
+    z_err *= mag_p
+    v_err *= mag_v
     return z_err, v_err
 
 

@@ -55,12 +55,14 @@ class DangerZones:
         ``ids`` int64; what :func:`~ttd_gym.perception.perceive_people` computes from checked
         inputs): no copy, no check; the arrays are made read-only. The same zones as the
         validating constructor (tests/test_perception.py)."""
+        centres.setflags(write=False)
+        velocities.setflags(write=False)
+        radii.setflags(write=False)
+        growth.setflags(write=False)
+        ids.setflags(write=False)
         zones = object.__new__(cls)
-        for name, value in (("centres", centres), ("velocities", velocities), ("radii", radii),
-                            ("growth", growth), ("ids", ids)):
-            value.setflags(write=False)
-            object.__setattr__(zones, name, value)
-        object.__setattr__(zones, "time", time)
+        # the fields set at once (what the frozen dataclass's object.__setattr__ does one by one)
+        zones.__dict__.update(time=time, centres=centres, velocities=velocities, radii=radii, growth=growth, ids=ids)
         return zones
 
     @classmethod
