@@ -130,8 +130,7 @@ def check_array(
     for size, want in zip(have, shape):
         if want is not None and size != want:
             raise ConfigError(f"{name} must have shape {shape}, got shape {have}")
-    # a finite sum has only finite terms (the exact test only when it is not: overflow, inf, NaN)
-    if finite and not math.isfinite(np.add.reduce(array, axis=None)) and not np.isfinite(array).all():
+    if finite and not np.isfinite(array).all():
         raise ConfigError(f"{name} must contain only finite values, got {array.tolist()!r}")
     return array
 
