@@ -248,6 +248,34 @@ def test_trusted_level_is_the_validated_level() -> None:
     np.testing.assert_array_equal(solve(p).x, solve(q).x)
 
 
+def test_trusted_stack_problem_is_the_problem_of_its_levels() -> None:
+    """LexProblem.trusted_stack (the MPC's build: a stack and names, the levels made on first
+    use) is the problem of those levels: the same n, m, length, stack, level rows and levels,
+    the same answers from every backend, also after a pickle round trip."""
+    import pickle
+
+    p = mpc_like(np.random.default_rng(8), n=10, m_total=60, n_levels=4)
+    stacked = tuple(arr.copy() for arr in p.stacked())
+    names = tuple(lev.name for lev in p.levels)
+    q = LexProblem.trusted_stack(stacked, names)
+    assert "levels" not in q.__dict__  # not made yet
+    assert (q.n, q.m, len(q)) == (p.n, p.m, len(p))
+    for k, lev in enumerate(p.levels):
+        for got, want in zip(q.level_rows(k), (lev.A, lev.lower, lev.upper, lev.weights), strict=True):
+            assert got.tobytes() == want.tobytes() and not got.flags.writeable
+    for backend in ("activeset", "sequential"):
+        assert solve(q, backend=backend).x.tobytes() == solve(p, backend=backend).x.tobytes()
+    r = pickle.loads(pickle.dumps(q))
+    for problem in (q, r):
+        assert len(problem.levels) == len(p.levels)
+        for a, b in zip(p.levels, problem.levels, strict=True):
+            for field_name in ("A", "lower", "upper", "weights"):
+                assert getattr(a, field_name).tobytes() == getattr(b, field_name).tobytes()
+            assert (a.name, a._index) == (b.name, b._index)
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        q.nope  # noqa: B018
+
+
 def test_mpc_build_with_a_non_finite_state_names_the_row() -> None:
     from baselines.strategies import mpc_ttd
     from ttd_gym.config import RobotConfig, preset

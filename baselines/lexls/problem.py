@@ -232,6 +232,52 @@ class LexProblem:
             object.__setattr__(problem, "_stacked", tuple(stacked))
         return problem
 
+    @classmethod
+    def trusted_stack(cls, stacked: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                                          NDArray[np.float64], NDArray[np.int64]],
+                      names: tuple[str, ...]) -> LexProblem:
+        """A problem given by its stack (what :meth:`stacked` returns: ``A``, ``lower``,
+        ``upper``, ``weights``, ``break_points``) and its levels' names, its caller guaranteeing
+        what :meth:`Level.trusted` asks of each level, at least one row in each and one name per
+        break point: no check (the MPC's fast path). The arrays are made read-only; the levels,
+        row slices of them (:meth:`Level.trusted_views`: the same levels as
+        ``trusted(levels, stacked)`` holds), are made on the first use of :attr:`levels` (the
+        solvers' fast paths read the stack: most steps never need them)."""
+        problem = object.__new__(cls)
+        for arr in stacked:
+            arr.setflags(write=False)
+        object.__setattr__(problem, "_stacked", tuple(stacked))
+        object.__setattr__(problem, "_names", tuple(names))
+        return problem
+
+    def __getattr__(self, name: str) -> Any:
+        # only called where the attribute is missing: the levels of a trusted_stack problem
+        if name == "levels" and "_names" in self.__dict__:
+            A, lower, upper, weights, bp = self.__dict__["_stacked"]
+            levels = []
+            start = 0
+            for k, (stop, label) in enumerate(zip(bp.tolist(), self.__dict__["_names"], strict=True)):
+                rows = slice(start, stop)
+                levels.append(Level.trusted_views(A[rows], lower[rows], upper[rows], weights[rows], label, k))
+                start = stop
+            levels_t = tuple(levels)
+            object.__setattr__(self, "levels", levels_t)
+            return levels_t
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def level_rows(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                                          NDArray[np.float64]]:
+        """Level ``k``'s ``(A, lower, upper, weights)``: the level's own arrays (the rows of the
+        problem's stack where it was made with one, without making the levels)."""
+        stacked = self.__dict__.get("_stacked")
+        if stacked is None:
+            lev = self.levels[k]
+            return lev.A, lev.lower, lev.upper, lev.weights
+        A, lower, upper, weights, bp = stacked
+        start = int(bp[k - 1]) if k > 0 else 0
+        stop = int(bp[k])
+        return A[start:stop], lower[start:stop], upper[start:stop], weights[start:stop]
+
     def __post_init__(self) -> None:
         levels = tuple(self.levels)
         if not levels:
@@ -251,15 +297,18 @@ class LexProblem:
     @property
     def n(self) -> int:
         """Number of variables."""
-        return self.levels[0].n
+        stacked = self.__dict__.get("_stacked")
+        return int(stacked[0].shape[1]) if stacked is not None else self.levels[0].n
 
     @property
     def m(self) -> int:
         """Total number of rows."""
-        return sum(lev.m for lev in self.levels)
+        stacked = self.__dict__.get("_stacked")
+        return int(stacked[0].shape[0]) if stacked is not None else sum(lev.m for lev in self.levels)
 
     def __len__(self) -> int:
-        return len(self.levels)
+        stacked = self.__dict__.get("_stacked")
+        return int(stacked[4].size) if stacked is not None else len(self.levels)
 
     def stacked(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                                NDArray[np.float64], NDArray[np.int64]]:

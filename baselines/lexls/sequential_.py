@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ProblemError, SolverError
-from .problem import LexProblem
+from .problem import Level, LexProblem
 from .solution import LexSolution, make_solution
 
 __all__ = ["solve_sequential", "merged_attempt", "OPTIONS"]
@@ -242,8 +242,9 @@ def _final_cost(st: _State, lev: Any, reg: float, w2: Array, N2: float) -> tuple
 
 
 def _norm2(lev: Any, w2: Array) -> float:
-    """The level's largest weighted squared row norm ``max w_i^2 |a_i|^2`` (1 if it is 0)."""
-    A = lev.A
+    """The level's largest weighted squared row norm ``max w_i^2 |a_i|^2`` (1 if it is 0);
+    ``lev`` a level or its ``A``."""
+    A = lev.A if isinstance(lev, Level) else lev
     # (np.max(w2 * np.sum(A**2, axis=1), initial=0.0): the same reductions, without the wrappers)
     return float(np.maximum.reduce(w2 * np.add.reduce(A * A, axis=1), initial=0.0)) or 1.0
 
@@ -383,22 +384,23 @@ def merged_attempt(problem: LexProblem, reg: float, widen: float) -> Array | Non
     it is feasible (then it is the lexicographic optimum, the same bits as
     :func:`solve_sequential`'s answer), else None (also when the last level is not an equality
     level or the problem has one level)."""
-    levels = problem.levels
-    L = len(levels)
-    last = levels[-1]
-    if L < 2 or not bool((last.lower == last.upper).all()):
+    L = len(problem)
+    if L < 2:
+        return None
+    # the last level's own arrays (of the problem's stack where it has one: the levels are not made)
+    lastA, last_lo, last_up, last_w = problem.level_rows(L - 1)
+    if not bool((last_lo == last_up).all()):
         return None
     # what _State (x = 0, Z = I, nothing kept), _Rows, _final_cost and _hard_qp compute for this
     # first QP, written out: the same arrays in the same operations, without the general case's
     # objects (a third of this call's time went to them)
-    w2 = last.weights**2
+    w2 = last_w**2
     A_all, lo_all, up_all, _w, bp = problem.stacked()
     top = int(bp[L - 2])  # the rows of levels 0..L-2
     A, lo, up = A_all[:top], lo_all[:top], up_all[:top]
-    lastA = last.A
     P = 2.0 * (lastA.T @ (w2[:, None] * lastA))
-    P.flat[:: P.shape[0] + 1] += 2.0 * reg * _norm2(last, w2)  # the diagonal
-    q = -2.0 * lastA.T @ (w2 * last.upper)
+    P.flat[:: P.shape[0] + 1] += 2.0 * reg * _norm2(lastA, w2)  # the diagonal
+    q = -2.0 * lastA.T @ (w2 * last_up)
     is_eq = lo == up
     ne = ~is_eq
     lo_n, up_n = lo[ne], up[ne]

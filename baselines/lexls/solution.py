@@ -70,12 +70,12 @@ def make_solution(problem: LexProblem, x: NDArray[np.float64], *, status: str, i
     """
     x = np.array(x, dtype=np.float64, copy=True)
     x.setflags(write=False)
-    levels = problem.levels
     # every level at once on the problem's stack (one product; its own where it has one), each
     # level's violations a view of its rows and its norm a segment sum
     A, lower, upper, weights, bp = problem.stacked()
     if A.shape[0] == 0:
-        return LexSolution(x, tuple(np.zeros(0) for _ in levels), np.zeros(len(levels)), status,
+        L = len(problem)
+        return LexSolution(x, tuple(np.zeros(0) for _ in range(L)), np.zeros(L), status,
                            int(iterations), float(solve_time), backend, extras)
     ax = A @ x
     v = ax - np.clip(ax, lower, upper)

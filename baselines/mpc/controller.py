@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from itertools import accumulate
 from typing import Any
 
 import numpy as np
@@ -233,32 +234,22 @@ class MPCController:
             np.isfinite(A_all).all() and (lower_all <= upper_all).all()
             and lower_all.max() < np.inf and upper_all.min() > -np.inf
         )
-        levels: list[Level] = []
-        index: list[int] = []
-        stops: list[int] = []
-        start = 0
+        index = [i for i, _ in groups]
         if trusted:
-            # read-only once: every level's arrays are views of these, read-only too
-            for arr in (A_all, lower_all, upper_all, weights_all):
-                arr.setflags(write=False)
-        for i, rows_i in groups:
-            stop = start + rows_i
-            rows = slice(start, stop)
-            start = stop
-            if trusted:
-                # the blocks are the model's own arrays: skip the validating constructor; the
-                # same Level, bit for bit
-                levels.append(Level.trusted_views(A_all[rows], lower_all[rows], upper_all[rows],
-                                                  weights_all[rows], self.level_names[i], len(levels)))
-            else:  # a non-finite state: the validating constructor names the bad row
+            # the blocks are the model's own arrays: no validating constructor; the levels (row
+            # slices of the read-only stack, the same Level bit for bit) are made only if asked
+            # for, and the solvers read the stack
+            bp = np.fromiter(accumulate(rows_i for _, rows_i in groups), np.int64, len(groups))
+            names = tuple(self.level_names[i] for i in index)
+            problem = LexProblem.trusted_stack((A_all, lower_all, upper_all, weights_all, bp), names)
+        else:  # a non-finite state: the validating constructor names the bad row
+            levels: list[Level] = []
+            start = 0
+            for i, rows_i in groups:
+                rows = slice(start, start + rows_i)
+                start += rows_i
                 levels.append(Level(A_all[rows], lower_all[rows], upper_all[rows], weights_all[rows],
                                     self.level_names[i], len(levels)))
-            index.append(i)
-            stops.append(stop)
-        if trusted:  # the levels are row slices of the stacked arrays: the solvers reuse them
-            bp = np.array(stops, dtype=np.int64)
-            problem = LexProblem.trusted(tuple(levels), (A_all, lower_all, upper_all, weights_all, bp))
-        else:
             problem = LexProblem.trusted(tuple(levels))
         return problem, index, support, layout
 
