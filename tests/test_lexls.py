@@ -276,6 +276,59 @@ def test_trusted_stack_problem_is_the_problem_of_its_levels() -> None:
         q.nope  # noqa: B018
 
 
+def test_merged_attempt_is_the_sequential_backends_first_qp() -> None:
+    """merged_attempt (its first QP written out for x = 0, nothing kept) gives the bits of the
+    sequential backend's answer wherever that QP is feasible, on problems with equality,
+    one-sided and two-sided rows; with no variables it checks the one point x = 0."""
+    from baselines.lexls.sequential_ import OPTIONS, merged_attempt
+
+    rng = np.random.default_rng(100)
+    feasible = 0
+    for trial in range(12):
+        n = 10
+        x_star = rng.normal(size=n)
+        levels = []
+        for k in range(3):  # equality, one-sided and two-sided rows, all met at x_star
+            A = rng.normal(size=(6, n))
+            ax = A @ x_star
+            lower = ax - rng.uniform(0.0, 1.0, 6)
+            upper = ax + rng.uniform(0.0, 1.0, 6)
+            lower[0] = upper[0] = ax[0]  # an equality row
+            lower[1], upper[2] = -np.inf, np.inf  # one-sided rows
+            if trial % 3 == 2 and k == 2:  # a level that contradicts level 0's equality row
+                A[3], lower[3], upper[3] = levels[0].A[0], ax[0] + 1.0, ax[0] + 2.0
+            levels.append(Level(A, lower, upper, name=f"hard{k}"))
+        levels.append(Level.equality(rng.normal(size=(12, n)), rng.normal(size=12),
+                                     weights=rng.uniform(0.5, 2.0, 12), name="objective"))
+        p = LexProblem(tuple(levels))
+        x = merged_attempt(p, OPTIONS["reg"], OPTIONS["widen"])
+        if x is not None:
+            feasible += 1
+            assert x.tobytes() == solve(p, backend="sequential").x.tobytes()
+    assert feasible == 8  # the 4 contradictory hierarchies are not the merged QP's
+    empty = np.zeros((1, 0))
+    ok = LexProblem((Level(empty, [-1.0], [1.0]), Level(empty, [0.0], [0.0])))
+    assert merged_attempt(ok, 1e-10, 1e-12).shape == (0,)
+    bad = LexProblem((Level(empty, [1.0], [2.0]), Level(empty, [0.0], [0.0])))
+    assert merged_attempt(bad, 1e-10, 1e-12) is None  # 0 x = 0 outside [1, 2]
+    assert solve(ok, backend="activeset").x.shape == (0,)
+
+
+def test_level_rows_and_trusted_stack_reject_bad_arguments() -> None:
+    p = mpc_like(np.random.default_rng(9), n=8, m_total=40, n_levels=3)
+    q = LexProblem.trusted_stack(tuple(a.copy() for a in p.stacked()), tuple(lev.name for lev in p.levels))
+    for problem in (p, q):
+        last = problem.level_rows(-1)
+        assert last[0].tobytes() == p.levels[-1].A.tobytes()
+        for k in (3, -4, 1.0, True):
+            with pytest.raises(ProblemError, match="level index"):
+                problem.level_rows(k)
+    with pytest.raises(ProblemError, match="2 names for 3 levels"):
+        LexProblem.trusted_stack(tuple(a.copy() for a in p.stacked()), ("a", "b"))
+    with pytest.raises(ProblemError, match="option rank_tol"):
+        solve(p, backend="activeset", rank_tol=10**400)
+
+
 def test_mpc_build_with_a_non_finite_state_names_the_row() -> None:
     from baselines.strategies import mpc_ttd
     from ttd_gym.config import RobotConfig, preset

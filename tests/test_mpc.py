@@ -599,3 +599,13 @@ def test_warm_up_compiles_the_signature_the_mpc_calls():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     # one signature after the warm-up and still one after steps that built collision rows
     assert out.stdout.split() == ["1", "1", "True"], out.stdout + out.stderr
+
+
+def test_blocks_reject_a_predicted_com_of_the_wrong_shape():
+    model = MPCModel(RobotConfig(), preset("fine"))
+    state = Plant(RobotConfig(), preset("fine")).initial_state()
+    zones = DangerZones(time=0.0, centres=np.array([[2.0, 0.0]]), velocities=np.zeros((1, 2)),
+                        radii=np.array([0.3]), growth=np.zeros(1), ids=np.arange(1))
+    for bad in (np.zeros((model.horizon + 1, 3)), np.zeros(model.horizon + 1), np.zeros((0, 2))):
+        with pytest.raises(ConfigError, match="predicted_com must be an array"):
+            model.blocks(state, zones, np.zeros(2), bad)

@@ -211,12 +211,13 @@ def _entry_search(
     return (float(t), int(j)) if found else None
 
 
-_CONSTANT_ARRAYS: dict[tuple[int, float], np.ndarray] = {}  # _filled's cache
+_CONSTANT_ARRAYS: dict[tuple[int, float, float], np.ndarray] = {}  # _filled's cache
 
 
 def _filled(size: int, value: float) -> np.ndarray:
     """A read-only ``np.full(size, value)`` (a person's radius, a growth of 0), shared by the
     searches that ask for the same one."""
+    value = float(value)  # (True, 1 and 1.0 are one key: one float64 array for them)
     key = (size, value, math.copysign(1.0, value))  # 0.0 and -0.0 apart
     array = _CONSTANT_ARRAYS.get(key)
     if array is None:
@@ -242,6 +243,7 @@ class _Balls:
         robot_radius: float,
         tol: float,
     ) -> None:
+        self._track = _KernelTrajectory(trajectory)
         self.omega = float(trajectory.omega)
         self.states = np.asarray(trajectory.states, dtype=np.float64)
         self.u = np.asarray(trajectory.cop_velocities, dtype=np.float64)
@@ -280,15 +282,8 @@ class _Balls:
         bit."""
         if self.centres.shape[0] == 0:
             return None
-        from ttd_gym import _entry_kernel
-
-        c = _entry_kernel.frozen
-        found, t, j = _entry_kernel.search(
-            c(self.states), c(self.u), c(self.times), self.omega, self.omega**2, c(self.centres),
-            c(self.velocities), c(self.radii), c(self.growth), float(self.t_ref), float(self.robot_radius),
-            float(self.tol), float(t_start), float(t_end), _SPLIT,
-        )
-        return (float(t), int(j)) if found else None
+        return _entry_search(self._track, self.centres, self.velocities, self.radii, self.growth,
+                             self.t_ref, self.robot_radius, self.tol, t_start, t_end)
 
     def search_numpy(self, t_start: float, t_end: float) -> tuple[float, int] | None:
         """:meth:`search` in NumPy (the reference the compiled search is checked against)."""
@@ -973,6 +968,7 @@ def contacts_motion(
     if not isinstance(motion, PeopleMotion):
         raise ConfigError(f"contacts_motion: motion must be a PeopleMotion, got {type(motion).__name__}")
     trajectory = _check_trajectory("contacts_motion", trajectory)
+    track = _KernelTrajectory(trajectory)  # the kernels' arrays, once for every search below
     robot_radius = check_nonnegative("contacts_motion robot_radius", robot_radius)
     dt = check_positive("contacts_motion dt", dt)
     a, b = _window("contacts_motion", trajectory, motion.start, motion.end)
@@ -1009,7 +1005,7 @@ def contacts_motion(
             time, j = hit
             person = int(free[j])
             found = _first_contact_pieces(
-                _KernelTrajectory(trajectory),
+                track,
                 [(time, end, t_ref, origins[person : person + 1], velocities[person : person + 1])],
                 motion.radius, robot_radius, tol,
             )

@@ -116,7 +116,11 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     t0 = time.perf_counter()
     for key in ("reg", "rank_tol", "rcond", "dual_tol", "decrease_tol", "gram_tol"):
         v = options[key]
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+        try:
+            ok = isinstance(v, (int, float)) and math.isfinite(v) and v >= 0
+        except OverflowError:  # an int too large for a float
+            ok = False
+        if not ok:
             raise ProblemError(f"option {key}={v!r} must be a finite number >= 0")
     if not (isinstance(options["max_iter"], int) and options["max_iter"] >= 1):
         raise ProblemError(f"option max_iter={options['max_iter']!r} must be an int >= 1")

@@ -243,11 +243,14 @@ class LexProblem:
         row slices of them (:meth:`Level.trusted_views`: the same levels as
         ``trusted(levels, stacked)`` holds), are made on the first use of :attr:`levels` (the
         solvers' fast paths read the stack: most steps never need them)."""
+        names = tuple(names)
+        if len(names) != stacked[4].size:
+            raise ProblemError(f"trusted_stack: {len(names)} names for {stacked[4].size} levels")
         problem = object.__new__(cls)
         for arr in stacked:
             arr.setflags(write=False)
         object.__setattr__(problem, "_stacked", tuple(stacked))
-        object.__setattr__(problem, "_names", tuple(names))
+        object.__setattr__(problem, "_names", names)
         return problem
 
     def __getattr__(self, name: str) -> Any:
@@ -269,6 +272,10 @@ class LexProblem:
                                           NDArray[np.float64]]:
         """Level ``k``'s ``(A, lower, upper, weights)``: the level's own arrays (the rows of the
         problem's stack where it was made with one, without making the levels)."""
+        L = len(self)
+        if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or not -L <= k < L:
+            raise ProblemError(f"level index {k!r} must be an int in [{-L}, {L - 1}] (this problem has {L} levels)")
+        k = int(k) % L
         stacked = self.__dict__.get("_stacked")
         if stacked is None:
             lev = self.levels[k]
@@ -316,7 +323,8 @@ class LexProblem:
 
         ``break_points[k]`` is the cumulative row count after level ``k`` (DAQP's convention),
         so level ``k`` is rows ``break_points[k-1]:break_points[k]``. The arrays are read-only
-        when the problem was made with them (:meth:`trusted`), fresh copies otherwise.
+        when the problem was made with them (:meth:`trusted`, :meth:`trusted_stack`), fresh
+        copies otherwise.
         """
         cached = self.__dict__.get("_stacked")
         if cached is not None:

@@ -398,6 +398,10 @@ def merged_attempt(problem: LexProblem, reg: float, widen: float) -> Array | Non
     A_all, lo_all, up_all, _w, bp = problem.stacked()
     top = int(bp[L - 2])  # the rows of levels 0..L-2
     A, lo, up = A_all[:top], lo_all[:top], up_all[:top]
+    if A.shape[1] == 0:  # no variables: the kept set is the one point x = 0 (as _hard_qp says)
+        ax = A @ np.zeros(0)
+        slack = 1e-9 * (1.0 + np.abs(ax))
+        return np.zeros(0) if bool((ax >= lo - slack).all() and (ax <= up + slack).all()) else None
     P = 2.0 * (lastA.T @ (w2[:, None] * lastA))
     P.flat[:: P.shape[0] + 1] += 2.0 * reg * _norm2(lastA, w2)  # the diagonal
     q = -2.0 * lastA.T @ (w2 * last_up)

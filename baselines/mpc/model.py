@@ -548,7 +548,10 @@ class MPCModel:
         robot, state, maps = self.robot, terms.state, terms.maps
         N = self.horizon
         J = self.settle_steps
-        pred = terms.predicted_com
+        pred = np.asarray(terms.predicted_com, dtype=np.float64)
+        if pred.ndim != 2 or pred.shape[1] != 2 or pred.shape[0] < 1:
+            raise ConfigError(f"predicted_com must be an array (N+1+J, 2) = ({N + 1 + J}, 2) or (N+1, 2) "
+                              f"= ({N + 1}, 2) of CoM positions, got shape {pred.shape}")
         if pred.shape[0] < N + 1 + J:  # no tail given: the last predicted position
             pred = np.vstack([pred, np.repeat(pred[-1:], N + 1 + J - pred.shape[0], axis=0)])
         cmx, ccx = maps[0]["c"]
