@@ -18,7 +18,12 @@ from ttd_gym.config import PerceptionConfig
 from ttd_gym.crowd import Crowd
 from ttd_gym.crowd_models.base import PeopleMotion
 from ttd_gym.errors import ConfigError
-from ttd_gym.geometry import _sample_times, clearance_motion, contact_and_clearance_motion, first_contact_motion
+from ttd_gym.geometry import (
+    _sample_times,
+    clearance_motion,
+    contact_and_clearance_motion,
+    first_contact_motion,
+)
 from ttd_gym.perception import draw_errors
 from ttd_gym.robot.lipm import LIPMTrajectory
 from ttd_gym.robot.plant import RobotState
@@ -115,3 +120,34 @@ def test_owning_robot_state_is_the_validated_one() -> None:
     checked = RobotState(time=1.5, com=com, feet=feet, phase=7)
     assert owning == checked
     assert not owning.com.flags.writeable and not owning.feet.flags.writeable
+
+
+def test_filled_keeps_signed_zeros_apart_and_fills_floats() -> None:
+    from ttd_gym.geometry import _filled
+
+    plus, minus = _filled(3, 0.0), _filled(3, -0.0)
+    assert plus.tobytes() == np.zeros(3).tobytes() and minus.tobytes() == np.full(3, -0.0).tobytes()
+    assert _filled(2, True).dtype == np.float64 and _filled(2, 1.0).tolist() == [1.0, 1.0]
+    assert not plus.flags.writeable
+
+
+def test_the_blind_crowds_burden_is_zero_as_the_full_computation_says() -> None:
+    """World skips the burden tracking for the blind crowd: the full computation (what a reactive
+    crowd gets) gives exactly 0 at every step of a blind episode."""
+    from baselines.strategies import mpc_ttd
+    from ttd_gym.config import CrowdConfig, RobotConfig, preset
+    from ttd_gym.world import World, WorldConfig
+
+    rng = np.random.default_rng(4)
+    crowd = Crowd.from_people(np.stack([rng.uniform(2, 8, 6), rng.uniform(-2, 2, 6)], axis=1),
+                              np.stack([np.full(6, -0.4), rng.uniform(-0.2, 0.2, 6)], axis=1))
+    ctrl = mpc_ttd()
+    ctrl.configure(RobotConfig(), preset("fine"))
+    world = World(WorldConfig(robot=RobotConfig(), discretisation=preset("fine"), crowd=CrowdConfig(size=6),
+                              perception=PerceptionConfig()))
+    world.reset(np.random.default_rng(0), crowd)
+    for _ in range(30):
+        people = world.step(ctrl, np.array([0.5, 0.0])).people
+        offset = people.breakpoints() - world._free_positions(people.times)
+        assert not np.sqrt(np.add.reduce(offset * offset, axis=2)).any()
+    assert world.burden().max_deviation == 0.0
