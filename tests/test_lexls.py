@@ -129,10 +129,30 @@ def test_mpc_size_backends_agree_on_top_levels(seed: int) -> None:
 
 
 @pytest.mark.benchmark
-def test_mpc_size_hierarchies_agree() -> None:
+def test_mpc_size_hierarchies_certified() -> None:
+    """The default backend's answer is optimal on every level of 200 MPC-size hierarchies, level
+    by level given the levels above (``certify``), wherever the certificate's own QP can be
+    solved (it fails on the last level of 2 of them). ~3 min. This replaced a comparison with the
+    reference cascade, which the certificate shows above a level's optimum on some of these
+    (problems 28 and 47, 2e-6 to 1e-4 relative), and with DAQP, whose hierarchical call stops
+    at a level on some (exit flag 3, docs/solver.md)."""
+    from baselines.lexls.check import certify
+
     rng = np.random.default_rng(2023)
-    bad = [k for k in range(200) if _agree(mpc_like(rng))[0] > 0.0]
-    assert not bad, f"{len(bad)} of 200 problems disagree: {bad[:10]}"
+    above: list[tuple[int, int, str]] = []
+    no_certificate = 0
+    levels = 0
+    for k in range(200):
+        p = mpc_like(rng)
+        for c in certify(p, solve(p, "activeset").x):
+            levels += 1
+            if c.optimum is None:
+                no_certificate += 1
+            elif not c.ok:
+                above.append((k, c.level, c.reason))
+    assert not above, f"{len(above)} levels above their optimum: {above[:5]}"
+    # (a certificate that fails everywhere would make the check above empty)
+    assert no_certificate <= 0.01 * levels, f"the certificate failed on {no_certificate} of {levels} levels"
 
 
 def test_face_point_is_the_exact_optimum_of_the_face_closest_to_x() -> None:
