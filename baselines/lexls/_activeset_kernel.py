@@ -18,24 +18,26 @@ OK, MAX_ITER, NONFINITE = 0, 1, 2
 
 @njit(cache=True)
 def _orth_add(Qr: Array, Rr: Array, k: int, c: Array, rank_tol: float) -> bool:
-    """Gram-Schmidt step (twice): add row ``c`` to the orthonormal basis ``Qr[:, :k]``."""
+    """Gram-Schmidt step (twice): add row ``c`` to the orthonormal basis ``Qr[:k]`` (the basis
+    vectors are ``Qr``'s rows: contiguous)."""
     n = c.size
     v = c.copy()
     coef = np.zeros(k)
     for _rep in range(2):
         for j in range(k):
+            qj = Qr[j]
             d = 0.0
             for t in range(n):
-                d += Qr[t, j] * v[t]
+                d += qj[t] * v[t]
             coef[j] += d
             for t in range(n):
-                v[t] -= d * Qr[t, j]
+                v[t] -= d * qj[t]
     nv = np.sqrt(np.sum(v * v))
     nc = np.sqrt(np.sum(c * c))
     if not nv > rank_tol * nc:
         return False
     for t in range(n):
-        Qr[t, k] = v[t] / nv
+        Qr[k, t] = v[t] / nv
     for j in range(k):
         Rr[j, k] = coef[j]
     Rr[k, k] = nv
@@ -59,11 +61,11 @@ def _rebuild(A: Array, W: NDArray[np.int64], k: int, Qr: Array, Rr: Array,
 
 @njit(cache=True)
 def _remove(Qr: Array, Rr: Array, W: NDArray[np.int64], k: int, j: int) -> int:
-    """Working row ``W[j]`` leaves: its column is deleted from ``C_W^T = Qr Rr`` and Givens
-    rotations restore ``Rr``'s triangle (applied to ``Qr``'s columns too), so ``Qr[:, k - 1]``
+    """Working row ``W[j]`` leaves: its column is deleted from ``C_W^T = Qr^T Rr`` and Givens
+    rotations restore ``Rr``'s triangle (applied to ``Qr``'s rows too), so ``Qr[k - 1]``
     becomes the direction the null space gains. ``O(k (n + k))`` instead of a rebuild's
     ``O(k^2 n)``. Returns the new count."""
-    n = Qr.shape[0]
+    n = Qr.shape[1]
     for t in range(j, k - 1):
         W[t] = W[t + 1]
         for r in range(k):
@@ -84,11 +86,13 @@ def _remove(Qr: Array, Rr: Array, W: NDArray[np.int64], k: int, j: int) -> int:
             Rr[t, q] = c * u + s * v
             Rr[t + 1, q] = -s * u + c * v
         Rr[t + 1, t] = 0.0
+        qa = Qr[t]
+        qb = Qr[t + 1]
         for r in range(n):
-            u = Qr[r, t]
-            v = Qr[r, t + 1]
-            Qr[r, t] = c * u + s * v
-            Qr[r, t + 1] = -s * u + c * v
+            u = qa[r]
+            v = qb[r]
+            qa[r] = c * u + s * v
+            qb[r] = -s * u + c * v
     return k - 1
 
 
@@ -106,14 +110,28 @@ def _project_out(v: Array, B: Array, cols: int) -> None:
 
 
 @njit(cache=True)
+def _project_out_rows(v: Array, B: Array, rows: int) -> None:
+    """``v`` less its components along ``B[:rows]`` (orthonormal rows), as :func:`_project_out`
+    (the same operations in the same order)."""
+    n = v.size
+    for j in range(rows):
+        bj = B[j]
+        d = 0.0
+        for t in range(n):
+            d += bj[t] * v[t]
+        for t in range(n):
+            v[t] -= d * bj[t]
+
+
+@njit(cache=True)
 def _grow(Z: Array, Qr: Array, k: int) -> Array:
-    """The null space ``Z`` plus the direction ``Qr[:, k]`` a removed row gave back, made
-    orthogonal (twice) to ``Z`` and to the working rows' basis ``Qr[:, :k]``."""
+    """The null space ``Z`` plus the direction ``Qr[k]`` a removed row gave back, made
+    orthogonal (twice) to ``Z`` and to the working rows' basis ``Qr[:k]``."""
     n, q = Z.shape
-    v = Qr[:, k].copy()
+    v = Qr[k].copy()
     for _rep in range(2):
         _project_out(v, Z, q)
-        _project_out(v, Qr, k)
+        _project_out_rows(v, Qr, k)
     nv = np.sqrt(np.dot(v, v))
     out = np.empty((n, q + 1))
     out[:, :q] = Z
@@ -124,12 +142,12 @@ def _grow(Z: Array, Qr: Array, k: int) -> Array:
 
 @njit(cache=True)
 def _complement(Qr: Array, k: int, n: int) -> Array:
-    """An orthonormal basis of the orthogonal complement of ``Qr[:, :k]`` (the working rows'
-    null space), by a Householder QR of ``[Qr[:, :k], I]``."""
+    """An orthonormal basis of the orthogonal complement of ``Qr[:k]`` (the working rows'
+    null space), by a Householder QR of ``[Qr[:k]^T, I]``."""
     if k == 0:
         return np.eye(n)
     B = np.empty((n, k + n))
-    B[:, :k] = Qr[:, :k]
+    B[:, :k] = Qr[:k].T
     B[:, k:] = np.eye(n)
     Q, _R = np.linalg.qr(B)
     return np.ascontiguousarray(Q[:, k:n])
@@ -508,7 +526,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
     side = np.zeros(m, np.int64)  # in W: -1 at the band's lower edge, +1 upper, 0 fixed
     W = np.empty(n + 1, np.int64)
     k = 0
-    Qr = np.zeros((n, n + 1))
+    Qr = np.zeros((n + 1, n))  # the working rows' orthonormal basis, one vector a row
     Rr = np.zeros((n + 1, n + 1))
     iters = np.zeros(L, np.int64)
     wid = np.full(m, 1e-12)  # each kept row's next degeneracy widening (relative)
@@ -708,7 +726,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             # stationary on W (or stalled by rounding): the multipliers of W's inequality rows decide
             if k == 0:
                 break
-            b = np.ascontiguousarray(Qr[:, :k]).T @ g
+            b = np.ascontiguousarray(Qr[:k].T).T @ g
             nu = np.zeros(k)
             for j in range(k - 1, -1, -1):  # Rr nu = Qr^T g  (C_W^T = Qr Rr)
                 acc = b[j]
