@@ -378,6 +378,32 @@ def _robust(st: _State, fn: Any, options: dict[str, Any], remedies: list[str],
                               f"{', '.join(remedies) or 'none'})") from exc
 
 
+#: The merged QP's last cost matrices, ``(shape, rows' bytes, weights' bytes, reg, P)``, newest
+#: last: an MPC's last level (its objectives) has the same rows and weights at every instant of a
+#: gait pattern, and their ``P`` costs more than finding it here (compared byte for byte, so a
+#: hit is the same ``P`` bit for bit).
+_COST_CACHE: list[tuple[tuple[int, ...], bytes, bytes, float, Array]] = []
+_COST_CACHE_SIZE = 8
+
+
+def _merged_cost_matrix(lastA: Array, last_w: Array, w2: Array, reg: float) -> Array:
+    """``2 A^T diag(w^2) A + 2 reg N^2 I`` of the last level (``N^2`` from :func:`_norm2`), from
+    :data:`_COST_CACHE` where the same rows, weights and ``reg`` were seen (quadprog does not
+    write to its cost matrix: the cached array is shared, not to be written to)."""
+    shape = lastA.shape
+    key_a = lastA.tobytes()
+    key_w = last_w.tobytes()
+    for entry in reversed(_COST_CACHE):  # (a list of tuples: safe to read from several threads)
+        if entry[0] == shape and entry[3] == reg and entry[1] == key_a and entry[2] == key_w:
+            return entry[4]
+    P = 2.0 * (lastA.T @ (w2[:, None] * lastA))
+    P.flat[:: P.shape[0] + 1] += 2.0 * reg * _norm2(lastA, w2)  # the diagonal
+    _COST_CACHE.append((shape, key_a, key_w, reg, P))
+    if len(_COST_CACHE) > _COST_CACHE_SIZE:
+        del _COST_CACHE[0]
+    return P
+
+
 def merged_attempt(problem: LexProblem, reg: float, widen: float) -> Array | None:
     """The first step of :func:`solve_sequential` alone: every level but the last hard, the last
     (an equality level) as the QP's cost plus ``reg N^2 ||x||^2``. Returns that QP's point when
@@ -402,8 +428,7 @@ def merged_attempt(problem: LexProblem, reg: float, widen: float) -> Array | Non
         ax = A @ np.zeros(0)
         slack = 1e-9 * (1.0 + np.abs(ax))
         return np.zeros(0) if bool((ax >= lo - slack).all() and (ax <= up + slack).all()) else None
-    P = 2.0 * (lastA.T @ (w2[:, None] * lastA))
-    P.flat[:: P.shape[0] + 1] += 2.0 * reg * _norm2(lastA, w2)  # the diagonal
+    P = _merged_cost_matrix(lastA, last_w, w2, reg)
     q = -2.0 * lastA.T @ (w2 * last_up)
     is_eq = lo == up
     ne = ~is_eq

@@ -125,6 +125,22 @@ class Block:
         return int(self.A.shape[0])
 
 
+_new = object.__new__
+
+
+def _block(A: np.ndarray, lower: np.ndarray, upper: np.ndarray, weights: np.ndarray | None = None) -> Block:
+    """``Block(A, lower, upper, weights)`` without the frozen dataclass's ``__init__`` (its
+    per-field ``object.__setattr__``): the same object, a third of the time (the MPC makes ~20
+    blocks a step). For the built-in blocks, whose arrays are the model's own."""
+    b = _new(Block)
+    d = b.__dict__
+    d["A"] = A
+    d["lower"] = lower
+    d["upper"] = upper
+    d["weights"] = weights
+    return b
+
+
 @dataclass
 class CollisionRows:
     """The linearised (C) rows of every horizon instant ``1..N`` then settling instant:
@@ -235,6 +251,8 @@ class MPCModel:
         self._eye = eye  # the map of p onto P
         # com_maps' matrices per (layout.n, axis)
         self._map_matrices: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        self._layouts: dict[int, Layout] = {}  # layout() per footstep count
+        self._wanted: dict[tuple[str, ...], tuple[str, ...]] = {}  # blocks(): builders per names
         # collision_rows' CoM maps (x, y) at instants 1..N and the settling tail, per layout.n
         self._tail_maps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         # the rows that depend only on the gait pattern of the horizon (which instants stand on
@@ -311,8 +329,13 @@ class MPCModel:
         return sel, const
 
     def layout(self, support: Support) -> Layout:
-        """The variable layout for these supports."""
-        return Layout(horizon=self.horizon, footsteps=int(support.future.size))
+        """The variable layout for these supports (one shared, immutable object per footstep
+        count)."""
+        footsteps = int(support.future.size)
+        layout = self._layouts.get(footsteps)
+        if layout is None:
+            layout = self._layouts[footsteps] = Layout(horizon=self.horizon, footsteps=footsteps)
+        return layout
 
     def com_maps(self, state: RobotState, layout: Layout, axis: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Affine maps (matrix (N+1, n), constant (N+1,)) of c, c_dot and p at instants 0..N.
@@ -400,7 +423,15 @@ class MPCModel:
         """
         terms = self.terms(state, zones, reference_velocity, predicted_com)
         # "collision@3" is built by the builder of "collision"
-        wanted = self.block_names() if names is None else tuple(dict.fromkeys(n.split("@", 1)[0] for n in names))
+        if names is None:
+            wanted = self.block_names()
+        else:
+            names = names if isinstance(names, tuple) else tuple(names)
+            wanted = self._wanted.get(names)
+            if wanted is None:
+                wanted = tuple(dict.fromkeys(n.split("@", 1)[0] for n in names))
+                if len(self._wanted) < 64:
+                    self._wanted[names] = wanted
         blocks: dict[str, Block] = {}
         for name in wanted:
             if name not in _BLOCK_METHODS:
@@ -474,7 +505,7 @@ class MPCModel:
                     step_u.append(bounds[1] + offset)
             walk_l.append(np.array(step_l, dtype=np.float64))
             walk_u.append(np.array(step_u, dtype=np.float64))
-        return Block(A, np.concatenate(walk_l), np.concatenate(walk_u))
+        return _block(A, np.concatenate(walk_l), np.concatenate(walk_u))
 
     def _lateral_step(self, j: int) -> tuple[float, float]:
         """The lateral step region of footstep ``j`` relative to the previous one (mirrored for
@@ -522,7 +553,7 @@ class MPCModel:
             xi0 = state.com[0, a] + state.com[1, a] / self.omega
             stop_A[a, layout.cop(a)] = self.stop_row[1:]
             stop_b[a] = (xi0 - p0) - self.stop_row[0] * p0
-        return Block(stop_A, stop_b, stop_b.copy())
+        return _block(stop_A, stop_b, stop_b.copy())
 
     @block("rest")
     def block_rest(self, terms: StepTerms) -> Block:
@@ -591,7 +622,7 @@ class MPCModel:
         upper = np.full(len(terms.zones), np.inf)  # shared by the blocks: read-only
         upper.setflags(write=False)
         A, lower = rows.A, rows.lower
-        return {name: Block(A[k], lower[k], upper) for k, name in enumerate(self._collision_names)}
+        return {name: _block(A[k], lower[k], upper) for k, name in enumerate(self._collision_names)}
 
     @block("settle")
     def block_settle(self, terms: StepTerms) -> Block | None:
@@ -600,7 +631,7 @@ class MPCModel:
         N, J = self.horizon, self.settle_steps
         if rows is None or not J:
             return None
-        return Block(np.vstack(rows.A[N:]), np.concatenate(rows.lower[N:]), np.full(J * len(terms.zones), np.inf))
+        return _block(np.vstack(rows.A[N:]), np.concatenate(rows.lower[N:]), np.full(J * len(terms.zones), np.inf))
 
     @block("friendly")
     def block_friendly(self, terms: StepTerms) -> Block | None:
@@ -697,7 +728,7 @@ class MPCModel:
             weights.setflags(write=False)
             cached = entry["objectives"] = (A, weights)
         A, weights = cached
-        return Block(A, b, b.copy(), weights)
+        return _block(A, b, b.copy(), weights)
 
     # ------------------------------------------------------------------ decoding
     def shift(self, x: np.ndarray, support: Support, layout: Layout, new_support: Support,

@@ -19,6 +19,7 @@ at both ends covers the whole interval.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -43,20 +44,25 @@ class Support:
     g0: int
     foot: np.ndarray  # (N + 1,) int
 
-    @property
+    # (computed once per object: the gait hands out the same Support for the same instants, and
+    # the MPC asks for these ~10 times a step; cached_property writes the instance's __dict__,
+    # which the frozen dataclass allows)
+    @cached_property
     def first(self) -> int:
         """Footstep of instant 0 (-1 while standing in double support)."""
         return int(self.foot[0])
 
-    @property
+    @cached_property
     def last(self) -> int:
         """Footstep of the horizon's last instant."""
         return int(self.foot[-1])
 
-    @property
+    @cached_property
     def future(self) -> np.ndarray:
-        """Absolute indices of the footsteps the plan places (may be empty)."""
-        return np.arange(max(self.first, 0) + 1, self.last + 1) if self.last > self.first else np.arange(0)
+        """Absolute indices of the footsteps the plan places (may be empty; read-only)."""
+        out = np.arange(max(self.first, 0) + 1, self.last + 1) if self.last > self.first else np.arange(0)
+        out.setflags(write=False)
+        return out
 
     @property
     def transfers(self) -> np.ndarray:
