@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from itertools import accumulate
 from typing import Any
 
 import numpy as np
@@ -146,6 +145,8 @@ class MPCController:
         # only the blocks the hierarchy names are built at each step
         self._block_names = tuple(dict.fromkeys(name for level in self._levels for name in level))
         self.level_names = self.hierarchy.level_names(discretisation.horizon)
+        # predicted_com's index arrays per (age, plan horizon): (instants, beyond the plan, decay)
+        self._predicted_index: dict[tuple[int, int], tuple[np.ndarray, np.ndarray | None, np.ndarray | None]] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -178,14 +179,23 @@ class MPCController:
             t = model.period * np.arange(N + 1 + J)
             return state.com[0][None, :] + t[:, None] * np.asarray(reference_velocity)[None, :]
         plan = self._plan
-        idx = self._age + np.arange(N + 1 + J)
-        out = plan.com[np.minimum(idx, plan.horizon), 0, :]  # (a new array: fancy indexing)
-        if self._age + N + J > plan.horizon:  # instants beyond the plan's end
-            beyond = idx > plan.horizon
+        key = (self._age, plan.horizon)
+        index = self._predicted_index.get(key)
+        if index is None:  # (depends on the age and the plan's length only: once per pair)
+            idx = self._age + np.arange(N + 1 + J)
+            beyond = decay = None
+            if self._age + N + J > plan.horizon:  # instants beyond the plan's end
+                beyond = idx > plan.horizon
+                decay = np.exp(-model.omega * model.period * (idx[beyond] - plan.horizon))[:, None]
+            if len(self._predicted_index) >= 256:
+                self._predicted_index.clear()
+            index = self._predicted_index[key] = (np.minimum(idx, plan.horizon), beyond, decay)
+        at, beyond, decay = index
+        out = plan.com[at, 0, :]  # (a new array: fancy indexing)
+        if beyond is not None:
             last = plan.com[plan.horizon]
             p_end = last[0] - last[2] / model.omega**2
-            decay = np.exp(-model.omega * model.period * (idx[beyond] - plan.horizon))
-            out[beyond] = p_end + (last[0] - p_end) * decay[:, None]
+            out[beyond] = p_end + (last[0] - p_end) * decay
         return out
 
     def build(
@@ -199,55 +209,60 @@ class MPCController:
         # every level's blocks, in order; stacked once and checked once (not level by level: 18
         # levels of a few rows each made the per-level copies and checks 0.6 ms a step); the
         # levels are row slices of the stacked arrays, the same values bit for bit
-        groups: list[tuple[int, int]] = []  # (hierarchy level, rows) of the levels with rows
-        parts: list[Block] = []
+        index: list[int] = []  # the hierarchy level of each problem level (the levels with rows)
+        ends: list[int] = []  # each problem level's last row + 1 in the stack
+        As: list[np.ndarray] = []
+        lowers: list[np.ndarray] = []
+        uppers: list[np.ndarray] = []
+        weighted: list[tuple[int, int, str, Block]] = []  # (first row, rows, name, block)
+        total = 0
         for i, names in enumerate(self._levels):
-            rows = 0
+            first = total
             for name in names:
                 blk = blocks.get(name)
                 if blk is not None:
-                    m = blk.A.shape[0]
+                    A = blk.A
+                    m = A.shape[0]
                     if m > 0:
-                        parts.append(blk)
-                        rows += m
-            if rows:
-                groups.append((i, rows))
-        if not parts:
+                        As.append(A)
+                        lowers.append(blk.lower)
+                        uppers.append(blk.upper)
+                        if blk.weights is not None:
+                            weighted.append((total, m, name, blk))
+                        total += m
+            if total > first:
+                index.append(i)
+                ends.append(total)
+        if not As:
             return LexProblem.trusted(()), [], support, layout
-        A_all = np.concatenate([b.A for b in parts], axis=0).astype(np.float64, copy=False)
-        lower_all = np.concatenate([b.lower for b in parts]).astype(np.float64, copy=False)
-        upper_all = np.concatenate([b.upper for b in parts]).astype(np.float64, copy=False)
+        A_all = np.concatenate(As, axis=0).astype(np.float64, copy=False)
+        lower_all = np.concatenate(lowers).astype(np.float64, copy=False)
+        upper_all = np.concatenate(uppers).astype(np.float64, copy=False)
         # weight 1 where a block has none: one array of ones, the weighted blocks copied in
         weights_all = np.ones(A_all.shape[0])
-        start = 0
-        for b in parts:
-            m = b.A.shape[0]
-            if b.weights is not None:
-                if np.shape(b.weights) != (m,):
-                    name = next(k for k, v in blocks.items() if v is b)
-                    raise ConfigError(f"block {name!r} has {m} rows but weights of shape "
-                                      f"{np.shape(b.weights)}; expected ({m},)")
-                weights_all[start:start + m] = b.weights
-            start += m
+        for start, m, name, b in weighted:
+            if np.shape(b.weights) != (m,):
+                raise ConfigError(f"block {name!r} has {m} rows but weights of shape "
+                                  f"{np.shape(b.weights)}; expected ({m},)")
+            weights_all[start:start + m] = b.weights
         # finite A; lower <= upper (False at any NaN); no upper bound -inf, no lower bound +inf
         trusted = bool(
             np.isfinite(A_all).all() and (lower_all <= upper_all).all()
             and lower_all.max() < np.inf and upper_all.min() > -np.inf
         )
-        index = [i for i, _ in groups]
         if trusted:
             # the blocks are the model's own arrays: no validating constructor; the levels (row
             # slices of the read-only stack, the same Level bit for bit) are made only if asked
             # for, and the solvers read the stack
-            bp = np.fromiter(accumulate(rows_i for _, rows_i in groups), np.int64, len(groups))
-            names = tuple(self.level_names[i] for i in index)
+            bp = np.array(ends, dtype=np.int64)
+            names = tuple([self.level_names[i] for i in index])
             problem = LexProblem.trusted_stack((A_all, lower_all, upper_all, weights_all, bp), names)
         else:  # a non-finite state: the validating constructor names the bad row
             levels: list[Level] = []
             start = 0
-            for i, rows_i in groups:
-                rows = slice(start, start + rows_i)
-                start += rows_i
+            for i, end in zip(index, ends, strict=True):
+                rows = slice(start, end)
+                start = end
                 levels.append(Level(A_all[rows], lower_all[rows], upper_all[rows], weights_all[rows],
                                     self.level_names[i], len(levels)))
             problem = LexProblem.trusted(tuple(levels))

@@ -170,6 +170,10 @@ class StepTerms:
     #: nothing else, shared across steps, read-only
     pattern: dict[str, Any] = field(default_factory=dict)
     collision: CollisionRows | None = field(default=None)  # filled by MPCModel.collision_rows
+    #: both axes' constants at once, (2, .) arrays whose rows are the per-axis arrays above
+    #: ("c", "v", "p": the maps' constants; "feet": the support centres' constants); None where
+    #: the terms were made without them (the blocks then use the per-axis arrays)
+    stacked: dict[str, np.ndarray] | None = field(default=None)
 
 
 @dataclass(frozen=True)
@@ -252,6 +256,11 @@ class MPCModel:
         # com_maps' matrices per (layout.n, axis)
         self._map_matrices: dict[tuple[int, int], dict[str, np.ndarray]] = {}
         self._layouts: dict[int, Layout] = {}  # layout() per footstep count
+        self._const_coefs: tuple[np.ndarray, ...] | None = None  # _com_maps_both's coefficients
+        self._last_consts: dict[str, np.ndarray] = {}
+        self._halves: tuple[np.ndarray, np.ndarray] | None = None  # _half_sizes()
+        self._stop_rows: dict[int, np.ndarray] = {}  # block "stop"'s rows per layout.n  # _com_maps_both's last constants (2, N+1)
+        self._pattern_of: dict[int, tuple[Support, dict[str, Any]]] = {}  # _pattern per Support
         self._wanted: dict[tuple[str, ...], tuple[str, ...]] = {}  # blocks(): builders per names
         # collision_rows' CoM maps (x, y) at instants 1..N and the settling tail, per layout.n
         self._tail_maps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -295,10 +304,17 @@ class MPCModel:
 
     def _pattern(self, support: Support) -> dict[str, Any]:
         """The cache entry of this instant's gait pattern (filled lazily by the blocks)."""
+        # (per Support object first: the gait hands out the same one for the same instants)
+        seen = self._pattern_of.get(id(support))
+        if seen is not None and seen[0] is support:
+            return seen[1]
         key = self.pattern_key(support)
         entry = self._pattern_rows.get(key)
         if entry is None:
             entry = self._pattern_rows[key] = {}
+        if len(self._pattern_of) >= 1024:
+            self._pattern_of.clear()
+        self._pattern_of[id(support)] = (support, entry)
         return entry
 
     def _foot_terms(
@@ -311,22 +327,48 @@ class MPCModel:
         N = self.horizon
         cached = entry.get(("feet", axis))
         if cached is None:
-            base = max(support.first, 0)
-            sel = np.zeros((N, layout.n))
-            foot = support.foot[1:]
-            for k in np.nonzero((foot != DOUBLE_SUPPORT) & (foot != base))[0]:
-                sel[k, layout.step(axis).start + (int(foot[k]) - base - 1)] = 1.0
-            sel.setflags(write=False)
-            standing, current = foot == DOUBLE_SUPPORT, foot == base
-            standing.setflags(write=False)
-            current.setflags(write=False)
-            cached = entry[("feet", axis)] = (sel, standing, current)
+            cached = self._foot_cache(support, layout, axis, entry)
         sel, standing, current = cached
         const = np.zeros(N)
         if standing.any():  # the middle of both feet (what state.feet[:, axis].mean() computes)
             const[standing] = np.add.reduce(state.feet[:, axis]) / 2
         const[current] = self._known_foot(state, support)[axis]
         return sel, const
+
+    def _feet_both(self, state: RobotState, support: Support, layout: Layout,
+                   entry: dict[str, Any]) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
+        """``[_foot_terms(..., 0, entry), _foot_terms(..., 1, entry)]`` and both constants as one
+        (2, N) array (its rows: the same values bit for bit)."""
+        N = self.horizon
+        sels = []
+        for a in (0, 1):
+            sel, standing, current = entry.get(("feet", a)) or self._foot_cache(support, layout, a, entry)
+            sels.append(sel)
+        any_standing = entry.get("feet standing")
+        if any_standing is None:
+            any_standing = entry["feet standing"] = bool(standing.any())
+        const = np.zeros((2, N))
+        if any_standing:
+            const[:, standing] = (np.add.reduce(state.feet, axis=0) / 2)[:, None]
+        const[:, current] = self._known_foot(state, support)[:, None]
+        return [(sels[0], const[0]), (sels[1], const[1])], const
+
+    def _foot_cache(self, support: Support, layout: Layout, axis: int,
+                    entry: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_foot_terms`' pattern part: (selection, standing instants, current-foot
+        instants), read-only, kept in ``entry``."""
+        N = self.horizon
+        base = max(support.first, 0)
+        sel = np.zeros((N, layout.n))
+        foot = support.foot[1:]
+        for k in np.nonzero((foot != DOUBLE_SUPPORT) & (foot != base))[0]:
+            sel[k, layout.step(axis).start + (int(foot[k]) - base - 1)] = 1.0
+        sel.setflags(write=False)
+        standing, current = foot == DOUBLE_SUPPORT, foot == base
+        standing.setflags(write=False)
+        current.setflags(write=False)
+        cached = entry[("feet", axis)] = (sel, standing, current)
+        return cached
 
     def layout(self, support: Support) -> Layout:
         """The variable layout for these supports (one shared, immutable object per footstep
@@ -346,15 +388,7 @@ class MPCModel:
         p0 = state.com[0, axis] - state.com[2, axis] / self.omega**2
         eta0 = state.com[0, axis] - state.com[1, axis] / self.omega
         e0 = eta0 - p0
-        mats = self._map_matrices.get((layout.n, axis))
-        if mats is None:
-            mats = {}
-            for name, M in (("c", self.Mc), ("v", self.Mv), ("p", self._eye)):
-                mat = np.zeros((N + 1, layout.n))
-                mat[:, layout.cop(axis)] = M[:, 1:]
-                mat.setflags(write=False)
-                mats[name] = mat
-            self._map_matrices[(layout.n, axis)] = mats
+        mats = self._map_mats(layout, axis)
         out = {}
         for name, M, ecoef in (
             ("c", self.Mc, 0.5 * self.e_decay * e0),
@@ -362,6 +396,48 @@ class MPCModel:
             ("p", self._eye, np.zeros(N + 1)),
         ):
             out[name] = (mats[name], M[:, 0] * p0 + ecoef)
+        return out
+
+    def _map_mats(self, layout: Layout, axis: int) -> dict[str, np.ndarray]:
+        """:meth:`com_maps`' matrices of ``(layout.n, axis)``, built once, read-only."""
+        mats = self._map_matrices.get((layout.n, axis))
+        if mats is None:
+            N = self.horizon
+            mats = {}
+            for name, M in (("c", self.Mc), ("v", self.Mv), ("p", self._eye)):
+                mat = np.zeros((N + 1, layout.n))
+                mat[:, layout.cop(axis)] = M[:, 1:]
+                mat.setflags(write=False)
+                mats[name] = mat
+            self._map_matrices[(layout.n, axis)] = mats
+        return mats
+
+    def _com_maps_both(self, state: RobotState, layout: Layout) -> list[dict[str, tuple[np.ndarray, np.ndarray]]]:
+        """``[com_maps(state, layout, 0), com_maps(state, layout, 1)]`` with both axes' constants
+        computed at once (rows of one array per map: the same operations on each entry, the
+        same bits)."""
+        com = state.com
+        p0 = com[0] - com[2] / self.omega**2  # (2,)
+        eta0 = com[0] - com[1] / self.omega
+        e0 = (eta0 - p0)[:, None]
+        p0c = p0[:, None]
+        consts = {}
+        cache = self._const_coefs
+        if cache is None:
+            N = self.horizon
+            cache = self._const_coefs = (
+                self.Mc[:, 0][None, :], self.Mv[:, 0][None, :], self._eye[:, 0][None, :],
+                (0.5 * self.e_decay)[None, :], (-0.5 * self.omega * self.e_decay)[None, :],
+                np.zeros(N + 1))
+        mc0, mv0, mp0, ec, ev, zeros = cache
+        consts["c"] = mc0 * p0c + ec * e0
+        consts["v"] = mv0 * p0c + ev * e0
+        consts["p"] = mp0 * p0c + zeros
+        out = []
+        for a in (0, 1):
+            mats = self._map_mats(layout, a)
+            out.append({name: (mats[name], consts[name][a]) for name in ("c", "v", "p")})
+        self._last_consts = consts
         return out
 
     # ------------------------------------------------------------------ blocks
@@ -380,9 +456,12 @@ class MPCModel:
         support = self.support(state)
         layout = self.layout(support)
         entry = self._pattern(support)
-        maps = [self.com_maps(state, layout, a) for a in (0, 1)]
+        maps = self._com_maps_both(state, layout)
         # decode() of this instant's answer reuses them (the state is immutable)
         self._last_maps = (state, layout.n, maps)
+        feet, feet_const = self._feet_both(state, support, layout, entry)
+        stacked = dict(self._last_consts)
+        stacked["feet"] = feet_const
         return StepTerms(
             state=state,
             zones=zones,
@@ -391,8 +470,9 @@ class MPCModel:
             support=support,
             layout=layout,
             maps=maps,
-            feet=[self._foot_terms(state, support, layout, a, entry) for a in (0, 1)],
+            feet=feet,
             pattern=entry,
+            stacked=stacked,
         )
 
     def blocks(
@@ -454,8 +534,12 @@ class MPCModel:
         state, support, maps, feet = terms.state, terms.support, terms.maps, terms.feet
         hcop = robot.cop_half_size
         hcom = robot.com_half_size
-        ds = support.foot[1:] == DOUBLE_SUPPORT
-        standing = bool(ds.any())
+        cached_ds = terms.pattern.get("walking standing")
+        if cached_ds is None:  # (the pattern's: once per pattern)
+            ds = support.foot[1:] == DOUBLE_SUPPORT
+            ds.setflags(write=False)
+            cached_ds = terms.pattern["walking standing"] = (ds, bool(ds.any()))
+        ds, standing = cached_ds
         # (2) in the standing double support: the convex hull of both feet's CoP boxes
         hull = _hull_of_boxes(state.feet, hcop) if standing else None
         if hull is not None:
@@ -467,6 +551,22 @@ class MPCModel:
                 A.setflags(write=False)
                 terms.pattern["walking"] = A
 
+        stacked = terms.stacked
+        if stacked is not None and not standing:
+            # both axes at once: (2) and (3) per axis, then (4), in the order of the loop below
+            # (the same operations on each entry, the same bits)
+            F = stacked["feet"]
+            DP = F - stacked["p"][:, 1:]
+            DC = F - stacked["c"][:, 1:]
+            hc, hm = self._half_sizes()
+            lower = np.concatenate((DP - hc, DC - hm), axis=1).ravel()
+            upper = np.concatenate((DP + hc, DC + hm), axis=1).ravel()
+            steps = self._step_bounds(terms)
+            if steps is None:
+                return _block(A, lower, upper)
+            step_lo, step_up, off = steps
+            off[:2] = self._known_foot(state, support)  # the first future footstep's offset
+            return _block(A, np.concatenate((lower, step_lo + off)), np.concatenate((upper, step_up + off)))
         walk_l, walk_u = [], []
         for a in (0, 1):
             pc = maps[a]["p"][1]
@@ -507,6 +607,39 @@ class MPCModel:
             walk_u.append(np.array(step_u, dtype=np.float64))
         return _block(A, np.concatenate(walk_l), np.concatenate(walk_u))
 
+    def _step_bounds(self, terms: StepTerms) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(4)'s bounds before the offsets, per future footstep and axis (from the pattern's
+        cache entry), and a zero offset array to fill: None without a future footstep. Only the
+        first future footstep is relative to a known foot (the others to the one before)."""
+        entry = terms.pattern
+        cached = entry.get("step bounds", False)
+        if cached is False:
+            future = terms.support.future
+            cached = None
+            if future.size:
+                lo, up = [], []
+                for j in future.tolist():
+                    for bounds in (self.robot.step_x, self._lateral_step(j)):
+                        lo.append(bounds[0])
+                        up.append(bounds[1])
+                lo_a = np.array(lo, dtype=np.float64)
+                up_a = np.array(up, dtype=np.float64)
+                lo_a.setflags(write=False)
+                up_a.setflags(write=False)
+                cached = (lo_a, up_a)
+            entry["step bounds"] = cached
+        if cached is None:
+            return None
+        return cached[0], cached[1], np.zeros(cached[0].size)
+
+    def _half_sizes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The CoP and CoM box half sizes as (2, 1) columns (for both axes at once)."""
+        out = self._halves
+        if out is None:
+            out = self._halves = (np.array(self.robot.cop_half_size, dtype=np.float64)[:, None],
+                                  np.array(self.robot.com_half_size, dtype=np.float64)[:, None])
+        return out
+
     def _lateral_step(self, j: int) -> tuple[float, float]:
         """The lateral step region of footstep ``j`` relative to the previous one (mirrored for
         the left foot)."""
@@ -546,13 +679,18 @@ class MPCModel:
     def block_stop(self, terms: StepTerms) -> Block:
         """(S): ``xi_dot_N = 0``, as ``d_0 = stop_row @ P`` on both axes."""
         state, layout = terms.state, terms.layout
-        stop_A = np.zeros((2, layout.n))
-        stop_b = np.zeros(2)
-        for a in (0, 1):
-            p0 = state.com[0, a] - state.com[2, a] / self.omega**2
-            xi0 = state.com[0, a] + state.com[1, a] / self.omega
-            stop_A[a, layout.cop(a)] = self.stop_row[1:]
-            stop_b[a] = (xi0 - p0) - self.stop_row[0] * p0
+        stop_A = self._stop_rows.get(layout.n)
+        if stop_A is None:  # the rows depend on the layout only: once per layout, read-only
+            stop_A = np.zeros((2, layout.n))
+            for a in (0, 1):
+                stop_A[a, layout.cop(a)] = self.stop_row[1:]
+            stop_A.setflags(write=False)
+            self._stop_rows[layout.n] = stop_A
+        # both axes at once (the same operations on each entry as axis by axis)
+        com = state.com
+        p0 = com[0] - com[2] / self.omega**2
+        xi0 = com[0] + com[1] / self.omega
+        stop_b = (xi0 - p0) - self.stop_row[0] * p0
         return _block(stop_A, stop_b, stop_b.copy())
 
     @block("rest")
@@ -708,16 +846,23 @@ class MPCModel:
         N, maps, feet = self.horizon, terms.maps, terms.feet
         entry = terms.pattern
         cached = entry.get("objectives")
-        obj_b = []
         vref = terms.reference_velocity
-        for a in (0, 1):
-            vc = maps[a]["v"][1]
-            obj_b.append(vref[a] - vc[1:])
-        for a in (0, 1):
-            pc = maps[a]["p"][1]
-            fc = feet[a][1]
-            obj_b.append(fc - pc[1:])
-        b = np.concatenate(obj_b)
+        stacked = terms.stacked
+        if stacked is not None and vref.shape == (2,):
+            # both axes at once, in the order of the loops below (the same operations on each
+            # entry)
+            b = np.concatenate(((vref[:, None] - stacked["v"][:, 1:]).ravel(),
+                                (stacked["feet"] - stacked["p"][:, 1:]).ravel()))
+        else:
+            obj_b = []
+            for a in (0, 1):
+                vc = maps[a]["v"][1]
+                obj_b.append(vref[a] - vc[1:])
+            for a in (0, 1):
+                pc = maps[a]["p"][1]
+                fc = feet[a][1]
+                obj_b.append(fc - pc[1:])
+            b = np.concatenate(obj_b)
         if cached is None:
             obj_A = [maps[a]["v"][0][1:] for a in (0, 1)]
             obj_A += [maps[a]["p"][0][1:] - feet[a][0] for a in (0, 1)]
