@@ -204,3 +204,19 @@ def test_predicted_com_indices_depend_on_age_and_plan_length_only() -> None:
             seen.add((ctrl._age, ctrl._plan.horizon))
         assert _same(ctrl.predicted_com(state, vref), _old_predicted_com(ctrl, state, vref))
     assert controller_module.MPCController is not None and seen
+
+
+def test_plan_and_support_arrays_are_computed_once_read_only_and_right() -> None:
+    for _env, ctrl, _state, _zones, _vref in _steps("mpc_ttd", "fine", 12):
+        plan = ctrl.plan
+        if plan is None:
+            continue
+        want = np.diff(plan.cop, axis=0) / plan.period
+        assert _same(plan.cop_velocities, want) and plan.cop_velocities is plan.cop_velocities
+        assert plan.horizon == plan.cop.shape[0] - 1
+        f = plan.support.foot
+        assert _same(plan.support.transfers, (f[1:] != f[:-1]) & (f[:-1] >= 0))
+        with pytest.raises(ValueError):
+            plan.cop_velocities[0, 0] = 1.0
+        with pytest.raises(ValueError):
+            plan.support.transfers[0] = True

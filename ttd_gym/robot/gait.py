@@ -64,11 +64,13 @@ class Support:
         out.setflags(write=False)
         return out
 
-    @property
+    @cached_property
     def transfers(self) -> np.ndarray:
-        """Boolean (N,): interval k is a transfer (a footstep lands at its start)."""
+        """Boolean (N,): interval k is a transfer (a footstep lands at its start; read-only)."""
         f = self.foot
-        return (f[1:] != f[:-1]) & (f[:-1] >= 0)
+        out = (f[1:] != f[:-1]) & (f[:-1] >= 0)
+        out.setflags(write=False)
+        return out
 
 
 class Gait:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -31,15 +32,19 @@ class Plan:
     footsteps: np.ndarray  # [m] (M, 2)
     omega: float  # [1/s]
 
-    @property
+    # (computed once per plan: a plan is read at every step it is followed; cached_property
+    # writes the instance's __dict__, which the frozen dataclass allows)
+    @cached_property
     def horizon(self) -> int:
         """Number of intervals N."""
         return int(self.cop.shape[0] - 1)
 
-    @property
+    @cached_property
     def cop_velocities(self) -> np.ndarray:
-        """CoP velocity (N, 2) of each interval [m/s]."""
-        return np.diff(self.cop, axis=0) / self.period
+        """CoP velocity (N, 2) of each interval [m/s] (read-only)."""
+        out = np.diff(self.cop, axis=0) / self.period
+        out.setflags(write=False)
+        return out
 
     @property
     def times(self) -> np.ndarray:
