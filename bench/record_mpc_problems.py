@@ -2,7 +2,7 @@
 
 Runs zero-action ``CrowdWalk-v0`` episodes (the plain baselines) and keeps, for each strategy, the
 problems of the steps that perceive at least ``--min-people`` people, in the npz format of
-``bench/lexsolve.py``; then ``python bench/lexsolve.py --problems FILE`` times both backends on
+``bench/lexsolve.py``; then ``python bench/lexsolve.py --compare-backends --problems FILE`` times both backends on
 exactly those problems.
 
     python bench/record_mpc_problems.py [--out bench/mpc_problems.npz] [--per-strategy 40]
