@@ -9,7 +9,9 @@ and 99th percentile of one ``env.step`` (wall time), and how many steps the solv
 ``--reference DIR`` measures a second checkout (e.g. ``git worktree add /tmp/ref 2fd9e03``) on
 exactly the same episodes in the same run, interleaved: round by round, each configuration is run
 once by this checkout and once by the reference, each in a fresh process (so both pay the same
-machine load), and the table gives both and their ratio. ``--solver-options JSON`` passes options
+machine load; the order alternates from round to round), and the table gives both, their ratio
+over all rounds, and the median (and range) of the rounds' own ratios, the figure to read where
+the host's speed moves between rounds. ``--solver-options JSON`` passes options
 to the MPC's solver in *this* checkout only (e.g. ``'{"rescue": true}'``); ``--solver NAME`` picks
 this checkout's backend and ``--reference-solver NAME`` the reference's (e.g. the same backend at
 an older commit).
@@ -147,17 +149,22 @@ def main(measure: str = "env") -> None:
     here = os.path.dirname(HERE)
     configs = [(c, p) for c in args.controllers.split(",") for p in args.presets.split(",")]
     results: dict = {}
-    for _ in range(args.rounds):
+    for round_ in range(args.rounds):
         for controller, preset in configs:
             steps = args.steps if preset == "fine" else args.paper_steps
-            for label, root, opts, solver in (("this", here, options, args.solver),
-                                              ("reference", args.reference, {}, args.reference_solver)):
+            pair = [("this", here, options, args.solver),
+                    ("reference", args.reference, {}, args.reference_solver)]
+            # the order alternates from round to round, so that a host slowing down during a
+            # round does not always fall on the same checkout
+            for label, root, opts, solver in (pair if round_ % 2 == 0 else pair[::-1]):
                 if root is None:
                     continue
                 r = run_in(root, args, controller, preset, steps, opts, solver)
-                acc = results.setdefault((controller, preset, label), {"times": [], "retries": 0})
-                acc["times"] += r["times"] if measure == "env" else r["mpc"]
+                acc = results.setdefault((controller, preset, label), {"times": [], "retries": 0, "rates": []})
+                times = r["times"] if measure == "env" else r["mpc"]
+                acc["times"] += times
                 acc["retries"] += r["retries"]
+                acc["rates"].append(len(times) / float(np.sum(times)))
     errors = "no perception errors" if args.no_errors else "perception errors 0.15 m / 0.05 m/s"
     what = "env.step" if measure == "env" else "MPC step (build + solve) inside env.step; steps/s = 1 / its mean"
     print(f"{what}: CrowdWalk-v0, zero action, {args.crowd_size} people ({args.crowd_model}), {errors}, {args.rounds} rounds"
@@ -165,7 +172,7 @@ def main(measure: str = "env") -> None:
           + (f"; reference solver {args.reference_solver}" if args.reference_solver else ""))
     head = f"{'controller':<8} {'preset':<6} {'checkout':<10} {'steps/s':>8} {'p50 ms':>7} {'p99 ms':>8} {'retries':>12}"
     if args.reference:
-        head += f" {'speed-up':>9}"
+        head += f" {'speed-up':>9} {'per round: median (min-max)':>28}"
     print(head)
     print("-" * len(head))
     for controller, preset in configs:
@@ -179,8 +186,13 @@ def main(measure: str = "env") -> None:
                     f"{retries:>5d}/{len(r['times']):<6d}")
             if label == "this":
                 base = sps
+                base_rates = np.asarray(r["rates"])
             elif base is not None:
-                line += f" {base / sps:>8.2f}x"
+                # the ratio of each round's pair of runs: its median is less sensitive than the
+                # pooled ratio to the host's speed moving between rounds
+                per = base_rates / np.asarray(r["rates"])
+                line += (f" {base / sps:>8.2f}x {np.median(per):>11.2f}x "
+                         f"({per.min():.2f}-{per.max():.2f})")
             print(line)
 
 
