@@ -105,6 +105,13 @@ def test_both_axes_at_once_are_the_per_axis_blocks_bit_for_bit(controller: str, 
             want = getattr(model, f"block_{name}")(plain)
             for field in ("A", "lower", "upper", "weights"):
                 assert _same(getattr(got, field), getattr(want, field)), (name, field)
+        rows = model.collision_rows(fast)
+        if rows is not None and model.settle_steps:  # the settling tail: views, not np.vstack's copy
+            settle = model.block_settle(fast)
+            N = model.horizon
+            assert _same(settle.A, np.vstack(rows.A[N:]))
+            assert _same(settle.lower, np.concatenate(rows.lower[N:]))
+            assert _same(settle.upper, np.full(settle.A.shape[0], np.inf))
         stop_A, stop_b = _old_stop(model, fast)
         stop = model.block_stop(fast)
         assert _same(stop.A, stop_A) and _same(stop.lower, stop_b) and _same(stop.upper, stop_b)
@@ -220,3 +227,20 @@ def test_plan_and_support_arrays_are_computed_once_read_only_and_right() -> None
             plan.cop_velocities[0, 0] = 1.0
         with pytest.raises(ValueError):
             plan.support.transfers[0] = True
+
+
+def test_remaining_trajectory_keeps_its_standing_tail_per_count() -> None:
+    for _env, ctrl, state, _zones, _vref in _steps("mpc_ttd", "paper", 10):
+        if ctrl.plan is None:
+            continue
+        got = ctrl.remaining_trajectory(state)
+        again = ctrl.remaining_trajectory(state)  # from the kept arrays
+        for field in ("times", "states", "cop_velocities"):
+            assert _same(getattr(got, field), getattr(again, field))
+        model = ctrl.model
+        w, T = model.omega, model.period
+        beta = np.exp(-w * T)
+        K = got.states.shape[0]
+        assert _same(got.times, state.time + T * np.arange(K + 1))
+        for (m0, count), decay in ctrl._stand_decay.items():
+            assert _same(decay, np.array([beta**m for m in range(m0, count)]))

@@ -147,6 +147,9 @@ class MPCController:
         self.level_names = self.hierarchy.level_names(discretisation.horizon)
         # predicted_com's index arrays per (age, plan horizon): (instants, beyond the plan, decay)
         self._predicted_index: dict[tuple[int, int], tuple[np.ndarray, np.ndarray | None, np.ndarray | None]] = {}
+        # remaining_trajectory's standing decays per (first power, count) and time offsets per K
+        self._stand_decay: dict[tuple[int, int], np.ndarray] = {}
+        self._stand_times: dict[int, np.ndarray] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -426,13 +429,21 @@ class MPCController:
             states[0] = state.com
         m0 = 0 if start > 0 else 1
         if K - start > m0:
-            decay = np.array([beta**m for m in range(m0, K - start)])
+            key = (m0, K - start)
+            decay = self._stand_decay.get(key)
+            if decay is None:  # (beta^m, m = m0..: depends on the two counts only)
+                decay = self._stand_decay[key] = np.array([beta**m for m in range(m0, K - start)])
+                decay.setflags(write=False)
             ek = e[None, :] * decay[:, None]
             tail = states[start + m0:]
             tail[:, 0] = p + ek / 2.0
             tail[:, 1] = -w * ek / 2.0
             tail[:, 2] = w**2 * ek / 2.0
-        times = state.time + T * np.arange(K + 1)
+        offsets = self._stand_times.get(K)
+        if offsets is None:
+            offsets = self._stand_times[K] = T * np.arange(K + 1)
+            offsets.setflags(write=False)
+        times = state.time + offsets
         return LIPMTrajectory(times=times, states=states, cop_velocities=velocities, omega=w)
 
     def _ttd(self, state: RobotState, zones: DangerZones) -> float:

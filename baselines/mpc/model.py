@@ -769,7 +769,10 @@ class MPCModel:
         N, J = self.horizon, self.settle_steps
         if rows is None or not J:
             return None
-        return _block(np.vstack(rows.A[N:]), np.concatenate(rows.lower[N:]), np.full(J * len(terms.zones), np.inf))
+        P = len(terms.zones)
+        # (the tail's instants one after the other: what np.vstack / np.concatenate of the
+        # instants give, as views)
+        return _block(rows.A[N:].reshape(J * P, -1), rows.lower[N:].reshape(J * P), np.full(J * P, np.inf))
 
     @block("friendly")
     def block_friendly(self, terms: StepTerms) -> Block | None:
