@@ -147,6 +147,7 @@ def test_cli_crowd_model_errors_exit_2(argv, message, capsys, tmp_path, monkeypa
     assert not (tmp_path / "ttd-gym-results").exists()
 
 
+@pytest.mark.slow  # several seconds (worker processes): outside the inner-loop subset, in the full suite
 def test_cli_runs_a_reactive_crowd_and_reports_the_burden(tmp_path):
     out = tmp_path / "r"
     argv = ["evaluate", "-k", "1", "--crowd-size", "24", "--position-error", "0", "--velocity-error", "0",

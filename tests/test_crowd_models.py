@@ -191,6 +191,7 @@ print(json.dumps(row))
 """
 
 
+@pytest.mark.slow  # several seconds (worker processes): outside the inner-loop subset, in the full suite
 def test_a_reactive_episode_is_the_same_in_another_process():
     from evaluation.episode import run_episode
     from evaluation.scenarios import make_scenario

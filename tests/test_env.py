@@ -201,6 +201,7 @@ def test_async_vector_env_matches_serial() -> None:
         np.testing.assert_array_equal(np.array([g[i] for g in got]), np.array(want))
 
 
+@pytest.mark.slow  # several seconds (worker processes): outside the inner-loop subset, in the full suite
 def test_sb3_subproc_vec_env_matches_serial() -> None:
     from stable_baselines3.common.vec_env import SubprocVecEnv
 

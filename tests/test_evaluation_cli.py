@@ -65,6 +65,7 @@ def test_cli_policy_labels_name_the_rows(tmp_path, capsys):
     capsys.readouterr()
 
 
+@pytest.mark.slow  # several seconds (worker processes): outside the inner-loop subset, in the full suite
 def test_executors_agree_on_the_real_environment():
     scenarios = grid((16,), (0.15,), (0.05,), 2)
     kwargs = {"env_kwargs": {"max_time": 3.0}, "progress": False}

@@ -307,6 +307,7 @@ def test_lock_names_its_holder_and_a_stale_one_is_taken(tmp_path):
         DirectoryLock(tmp_path).acquire()
 
 
+@pytest.mark.slow  # several seconds (worker processes): outside the inner-loop subset, in the full suite
 def test_a_dying_worker_blames_no_innocent_policy_and_rerun_completes(tmp_path):
     runner = partial(fake_runner, die_at=1, sleep=0.05)
     with pytest.raises(EpisodeError, match="worker process died") as info:
