@@ -34,3 +34,19 @@ def drive(env: Any, steps: int, seed: int = 0) -> int:
             env.reset(seed=seed)
     env.close()
     return seed
+
+
+def run_worker(cmd: list[str], root: str) -> dict:
+    """The result of ``cmd``, a bench worker that prints one JSON line with the ``"root"`` of the
+    checkout it imported, run in a fresh process on the checkout ``root`` (``PYTHONPATH=root``,
+    one BLAS thread). Exits naming both if the worker imported another checkout."""
+    import json
+    import os
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": root, "OPENBLAS_NUM_THREADS": "1"}
+    out = subprocess.run(cmd, cwd=root, env=env, check=True, capture_output=True, text=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    if os.path.realpath(result["root"]) != os.path.realpath(root):
+        raise SystemExit(f"the worker for {root} imported the project from {result['root']}")
+    return result

@@ -17,11 +17,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 
 import numpy as np
+from _episodes import run_worker  # (this directory's module)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -59,12 +59,7 @@ def run_in(root: str, controller: str, args: argparse.Namespace) -> dict:
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--controller", controller,
            "--preset", args.preset, "--steps", str(args.steps), "--crowd-size", str(args.crowd_size),
            "--seed", str(args.seed)]
-    env = {**os.environ, "PYTHONPATH": root, "OPENBLAS_NUM_THREADS": "1"}
-    out = subprocess.run(cmd, cwd=root, env=env, check=True, capture_output=True, text=True)
-    result = json.loads(out.stdout.strip().splitlines()[-1])
-    if os.path.realpath(result["root"]) != os.path.realpath(root):
-        raise SystemExit(f"the worker for {root} imported baselines from {result['root']}")
-    return result
+    return run_worker(cmd, root)
 
 
 def main() -> None:

@@ -25,11 +25,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 
 import numpy as np
+from _episodes import run_worker  # (this directory's module)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -107,12 +107,7 @@ def run_in(root: str, args: argparse.Namespace, controller: str, preset: str, st
         cmd += ["--solver", solver]
     if args.no_errors:
         cmd.append("--no-errors")
-    env = {**os.environ, "PYTHONPATH": root, "OPENBLAS_NUM_THREADS": "1"}
-    out = subprocess.run(cmd, cwd=root, env=env, check=True, capture_output=True, text=True)
-    result = json.loads(out.stdout.strip().splitlines()[-1])
-    if os.path.realpath(result["root"]) != os.path.realpath(root):
-        raise SystemExit(f"the worker for {root} imported ttd_gym from {result['root']}")
-    return result
+    return run_worker(cmd, root)
 
 
 def summary(times: list[float], retries: int) -> tuple[float, float, float, int]:

@@ -40,12 +40,12 @@ import argparse
 import inspect
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
 
 import numpy as np
+from _episodes import run_worker  # (this directory's module)
 
 from baselines.lexls import LexError, LexProblem, solve
 from baselines.lexls.generate import mpc_like
@@ -175,13 +175,7 @@ def worker(path: str) -> dict:
 
 def run_in(root: str, path: str) -> dict:
     """:func:`worker` in a fresh process of the checkout ``root``."""
-    cmd = [sys.executable, os.path.abspath(__file__), "--worker", path]
-    env = {**os.environ, "PYTHONPATH": root, "OPENBLAS_NUM_THREADS": "1"}
-    out = subprocess.run(cmd, cwd=root, env=env, check=True, capture_output=True, text=True)
-    result = json.loads(out.stdout.strip().splitlines()[-1])
-    if os.path.realpath(result["root"]) != os.path.realpath(root):
-        raise SystemExit(f"the worker for {root} imported ttd_gym from {result['root']}")
-    return result
+    return run_worker([sys.executable, os.path.abspath(__file__), "--worker", path], root)
 
 
 def user_main(args: argparse.Namespace) -> None:

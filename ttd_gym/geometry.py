@@ -243,11 +243,10 @@ class _Balls:
         robot_radius: float,
         tol: float,
     ) -> None:
-        self._track = _KernelTrajectory(trajectory)
-        self.omega = float(trajectory.omega)
-        self.states = np.asarray(trajectory.states, dtype=np.float64)
-        self.u = np.asarray(trajectory.cop_velocities, dtype=np.float64)
-        self.times = np.asarray(trajectory.times, dtype=np.float64)
+        track = self._track = _KernelTrajectory(trajectory)
+        # (the NumPy search reads the compiled search's arrays: the same float64 values)
+        self.omega = track.omega
+        self.states, self.u, self.times = track.states, track.u, track.times
         self.centres = centres
         self.velocities = velocities
         self.radii = radii

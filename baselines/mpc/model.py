@@ -257,9 +257,8 @@ class MPCModel:
         self._map_matrices: dict[tuple[int, int], dict[str, np.ndarray]] = {}
         self._layouts: dict[int, Layout] = {}  # layout() per footstep count
         self._const_coefs: tuple[np.ndarray, ...] | None = None  # _com_maps_both's coefficients
-        self._last_consts: dict[str, np.ndarray] = {}
         self._halves: tuple[np.ndarray, np.ndarray] | None = None  # _half_sizes()
-        self._stop_rows: dict[int, np.ndarray] = {}  # block "stop"'s rows per layout.n  # _com_maps_both's last constants (2, N+1)
+        self._stop_rows: dict[int, np.ndarray] = {}  # block "stop"'s rows per layout.n
         self._pattern_of: dict[int, tuple[Support, dict[str, Any]]] = {}  # _pattern per Support
         self._wanted: dict[tuple[str, ...], tuple[str, ...]] = {}  # blocks(): builders per names
         # collision_rows' CoM maps (x, y) at instants 1..N and the settling tail, per layout.n
@@ -341,7 +340,7 @@ class MPCModel:
         (2, N) array (its rows: the same values bit for bit)."""
         N = self.horizon
         sels = []
-        for a in (0, 1):
+        for a in (0, 1):  # (the standing and current-foot masks are the same for both axes)
             sel, standing, current = entry.get(("feet", a)) or self._foot_cache(support, layout, a, entry)
             sels.append(sel)
         any_standing = entry.get("feet standing")
@@ -412,10 +411,11 @@ class MPCModel:
             self._map_matrices[(layout.n, axis)] = mats
         return mats
 
-    def _com_maps_both(self, state: RobotState, layout: Layout) -> list[dict[str, tuple[np.ndarray, np.ndarray]]]:
+    def _com_maps_both(self, state: RobotState, layout: Layout) -> tuple[
+            list[dict[str, tuple[np.ndarray, np.ndarray]]], dict[str, np.ndarray]]:
         """``[com_maps(state, layout, 0), com_maps(state, layout, 1)]`` with both axes' constants
-        computed at once (rows of one array per map: the same operations on each entry, the
-        same bits)."""
+        computed at once, and those constants, one (2, N+1) array per map (the per-axis
+        constants are its rows: the same operations on each entry, the same bits)."""
         com = state.com
         p0 = com[0] - com[2] / self.omega**2  # (2,)
         eta0 = com[0] - com[1] / self.omega
@@ -437,8 +437,7 @@ class MPCModel:
         for a in (0, 1):
             mats = self._map_mats(layout, a)
             out.append({name: (mats[name], consts[name][a]) for name in ("c", "v", "p")})
-        self._last_consts = consts
-        return out
+        return out, consts
 
     # ------------------------------------------------------------------ blocks
     def block_names(self) -> tuple[str, ...]:
@@ -456,12 +455,11 @@ class MPCModel:
         support = self.support(state)
         layout = self.layout(support)
         entry = self._pattern(support)
-        maps = self._com_maps_both(state, layout)
+        maps, consts = self._com_maps_both(state, layout)
         # decode() of this instant's answer reuses them (the state is immutable)
         self._last_maps = (state, layout.n, maps)
         feet, feet_const = self._feet_both(state, support, layout, entry)
-        stacked = dict(self._last_consts)
-        stacked["feet"] = feet_const
+        stacked = {**consts, "feet": feet_const}
         return StepTerms(
             state=state,
             zones=zones,
