@@ -396,10 +396,12 @@ def test_shift_carries_an_answer_one_interval_on(preset_name):
     """MPCModel.shift (the activeset backend's starting point): the CoP plan moves on by the
     instants that passed, its last value repeated; each footstep keeps its value under its
     absolute index, a footstep new to the horizon continues the last stride; None where the
-    instants do not follow."""
+    instants do not follow; a new instant on a footstep the old horizon did not reach has its CoP
+    on that footstep."""
     model = MPCModel(RobotConfig(), preset(preset_name))
     N = model.horizon
     shifted_feet = 0
+    new_instant_feet = 0
     for g in range(0, 30):
         old_s, new_s = model.gait.support(g, N), model.gait.support(g + 1, N)
         old_l, new_l = model.layout(old_s), model.layout(new_s)
@@ -409,8 +411,16 @@ def test_shift_carries_an_answer_one_interval_on(preset_name):
         for a in (0, 1):
             old_p, new_p = x[old_l.cop(a)], y[new_l.cop(a)]
             np.testing.assert_array_equal(new_p[:N - 1], old_p[1:])
-            assert new_p[-1] == old_p[-1]
             old_f, new_f = x[old_l.step(a)], y[new_l.step(a)]
+            j = int(new_s.foot[N])
+            if j != int(old_s.foot[N]) and new_s.future.size and j >= int(new_s.future[0]):
+                # the new instant stands on a footstep the old horizon did not reach: its CoP
+                # on that footstep (not the old last CoP, which lies on the old foot)
+                assert new_p[-1] == new_f[j - int(new_s.future[0])]
+                assert new_p[-1] != old_p[-1]
+                new_instant_feet += 1
+            else:
+                assert new_p[-1] == old_p[-1]
             for j, index in enumerate(new_s.future):
                 k = int(index) - int(old_s.future[0]) if old_s.future.size else None
                 if k is None:  # nothing planned before: where the old CoP plan ends
@@ -427,6 +437,7 @@ def test_shift_carries_an_answer_one_interval_on(preset_name):
         assert model.shift(x, old_s, old_l, model.gait.support(g + N, N), model.layout(model.gait.support(g + N, N))) is None
         assert model.shift(x[:-1], old_s, old_l, new_s, new_l) is None
     assert shifted_feet > 0  # the walk crossed footsteps
+    assert new_instant_feet > 0  # and new instants started on new footsteps
 
 
 def test_activeset_start_skips_the_merged_qp_only_after_a_step_that_needed_the_kernel(monkeypatch):

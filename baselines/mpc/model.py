@@ -913,6 +913,18 @@ class MPCModel:
                     new[j] = old[max(k, 0)]
                 else:
                     new[j] = last + stride * (k - old.size + 1)
+        # an instant new to the horizon on a footstep the old one did not reach: its CoP on that
+        # footstep (the old last CoP, repeated, lies on the old foot, outside that support: on
+        # `paper`, one instant per step, every carried answer started 0.3-0.5 m outside the new
+        # last instant's support, and level 0 took ~18 iterations to bring it back)
+        old_last = int(support.foot[-1])
+        if new_future.size:
+            first_future = int(new_future[0])
+            for k in range(N - d + 1, N + 1):
+                j = int(new_support.foot[k])
+                if j != old_last and j >= first_future:
+                    for a in (0, 1):
+                        out[new_layout.cop(a).start + k - 1] = out[new_layout.step(a).start + j - first_future]
         return out
 
     def decode(self, x: np.ndarray, state: RobotState, support: Support, layout: Layout) -> Plan:
