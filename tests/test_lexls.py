@@ -420,3 +420,76 @@ def test_certify_says_why_a_level_is_not_certified() -> None:
     assert bad[0].ok and not bad[1].ok
     assert "above its optimum" in bad[1].reason and "allowed: 1e-06 relative" in bad[1].reason
     assert "ill-determined" not in bad[1].reason
+
+
+def _line_min_sorted(axl, sl, lo, up, w2, c0, c1, a_hi, dphi):
+    """The activeset kernel's exact line search written in plain Python (a sort of every
+    breakpoint, then the binary search over them): the reference a rewrite of the compiled one
+    must equal bit for bit."""
+    bps = []
+    for i in range(axl.size):
+        if sl[i] != 0.0:
+            for bound in (lo[i], up[i]):
+                if np.isfinite(bound):
+                    t_b = (bound - axl[i]) / sl[i]
+                    if 0.0 < t_b < a_hi:
+                        bps.append(t_b)
+    if np.isfinite(a_hi):
+        bps.append(a_hi)
+    bps = np.sort(np.array(bps, dtype=np.float64))
+    nb = bps.size
+    j0, j1 = 0, nb
+    while j0 < j1:
+        mid = (j0 + j1) // 2
+        if dphi(bps[mid], axl, sl, lo, up, w2, c0, c1) >= 0.0:
+            j1 = mid
+        else:
+            j0 = mid + 1
+    left = bps[j0 - 1] if j0 > 0 else 0.0
+    d_left = dphi(left, axl, sl, lo, up, w2, c0, c1)
+    if j0 < nb:
+        right = bps[j0]
+        d_right = dphi(right, axl, sl, lo, up, w2, c0, c1)
+        if d_right <= d_left:
+            return right
+        return min(max(left - d_left * (right - left) / (d_right - d_left), left), right)
+    if np.isfinite(a_hi):
+        return a_hi
+    slope = dphi(left + 1.0, axl, sl, lo, up, w2, c0, c1) - d_left
+    return left - d_left / slope if slope > 0.0 else left
+
+
+def test_activeset_line_search_is_the_sorted_binary_search_bit_for_bit():
+    """The kernel's exact line search gives the plain sorted binary search's step, bit for bit, on
+    random levels (one- and two-sided rows, equalities, rows the step does not move, ties, a cap
+    or none, few and many rows): a rewrite for speed must keep every result (a partition-based
+    search, no sort, was tried on 2026-12-23 and passed this, but was slower: docs/solver.md)."""
+    from baselines.lexls import _activeset_kernel as kern
+
+    rng = np.random.default_rng(7)
+    cases = 0
+    for trial in range(400):
+        m = int(rng.choice([1, 2, 5, 6, 40, 150, 360]))
+        axl = rng.normal(size=m)
+        sl = rng.normal(size=m)
+        sl[rng.random(m) < 0.1] = 0.0
+        lo = axl + rng.normal(scale=0.5, size=m)
+        up = lo + np.abs(rng.normal(size=m))
+        lo[rng.random(m) < 0.2] = -np.inf
+        up[rng.random(m) < 0.2] = np.inf
+        eq = rng.random(m) < 0.15
+        up[eq] = lo[eq] = np.where(np.isfinite(lo[eq]), lo[eq], 0.3)
+        if trial % 7 == 0:  # ties: breakpoints at the same step
+            lo[: m // 2] = axl[: m // 2] - sl[: m // 2]
+        w2 = rng.uniform(0.1, 4.0, size=m)
+        # a descent direction at alpha = 0 (the kernel only searches along one): the minimum-norm
+        # term's c0 makes the derivative at 0 negative where the rows alone do not
+        c1 = float(rng.choice([0.0, 1e-3]))
+        d0 = kern._dphi(0.0, axl, sl, lo, up, w2, 0.0, c1)
+        c0 = min(0.0, -abs(d0) - 1.0) if d0 >= 0.0 else 0.0
+        a_hi = float(rng.choice([np.inf, 0.5, 2.0, 1e-3]))
+        got = kern._line_min(axl, sl, lo, up, w2, c0, c1, a_hi)
+        want = _line_min_sorted(axl, sl, lo, up, w2, c0, c1, a_hi, kern._dphi)
+        assert np.float64(got).tobytes() == np.float64(want).tobytes(), (trial, got, want)
+        cases += 1
+    assert cases == 400
