@@ -467,7 +467,6 @@ def test_activeset_line_search_is_the_sorted_binary_search_bit_for_bit():
     from baselines.lexls import _activeset_kernel as kern
 
     rng = np.random.default_rng(7)
-    cases = 0
     for trial in range(400):
         m = int(rng.choice([1, 2, 5, 6, 40, 150, 360]))
         axl = rng.normal(size=m)
@@ -491,5 +490,3 @@ def test_activeset_line_search_is_the_sorted_binary_search_bit_for_bit():
         got = kern._line_min(axl, sl, lo, up, w2, c0, c1, a_hi)
         want = _line_min_sorted(axl, sl, lo, up, w2, c0, c1, a_hi, kern._dphi)
         assert np.float64(got).tobytes() == np.float64(want).tobytes(), (trial, got, want)
-        cases += 1
-    assert cases == 400

@@ -882,21 +882,20 @@ class MPCModel:
         """The answer ``x`` of an earlier instant (``support``, ``layout``) carried to the instant
         of ``new_support`` and ``new_layout``: a solver's starting point, not a plan.
 
-        The CoP sequence moves forward by the instants that passed (its last value repeated) and
-        each future footstep keeps its value under its absolute index (a footstep beyond the old
+        Each future footstep keeps its value under its absolute index (a footstep beyond the old
         horizon continues the old plan's last stride; with none planned before, the new ones start
-        where the old CoP sequence ends). None when the instants do not follow (an earlier
-        instant, or a horizon or more apart)."""
+        where the old CoP sequence ends). The CoP sequence moves forward by the instants that
+        passed; an instant new to the horizon has its CoP on its footstep where that is one the
+        old horizon did not reach, else the old last CoP. (Repeating the last CoP on a new
+        footstep starts outside that instant's support: on `paper`, a footstep each instant,
+        every carried answer did, 0.3-0.5 m out, and level 0 took ~18 iterations to bring it
+        back.) None when the instants do not follow (an earlier instant, or a horizon or more
+        apart)."""
         d = int(new_support.g0) - int(support.g0)
         N = self.horizon
         if d < 0 or d >= N or x.shape != (layout.n,):
             return None
         out = np.empty(new_layout.n)
-        for a in (0, 1):
-            old = x[layout.cop(a)]
-            new = out[new_layout.cop(a)]
-            new[:N - d] = old[d:]
-            new[N - d:] = old[-1]
         old_future = support.future
         new_future = new_support.future
         for a in (0, 1):
@@ -913,18 +912,21 @@ class MPCModel:
                     new[j] = old[max(k, 0)]
                 else:
                     new[j] = last + stride * (k - old.size + 1)
-        # an instant new to the horizon on a footstep the old one did not reach: its CoP on that
-        # footstep (the old last CoP, repeated, lies on the old foot, outside that support: on
-        # `paper`, one instant per step, every carried answer started 0.3-0.5 m outside the new
-        # last instant's support, and level 0 took ~18 iterations to bring it back)
+        # the new instants k = N-d+1..N: the footstep index of the ones on a footstep the old
+        # horizon did not reach (into the new footsteps), -1 for the others
         old_last = int(support.foot[-1])
-        if new_future.size:
-            first_future = int(new_future[0])
-            for k in range(N - d + 1, N + 1):
-                j = int(new_support.foot[k])
-                if j != old_last and j >= first_future:
-                    for a in (0, 1):
-                        out[new_layout.cop(a).start + k - 1] = out[new_layout.step(a).start + j - first_future]
+        on_new = []
+        for k in range(N - d + 1, N + 1):
+            j = int(new_support.foot[k])
+            fresh = new_future.size > 0 and j != old_last and j >= int(new_future[0])
+            on_new.append(j - int(new_future[0]) if fresh else -1)
+        for a in (0, 1):
+            old = x[layout.cop(a)]
+            new = out[new_layout.cop(a)]
+            steps = out[new_layout.step(a)]
+            new[:N - d] = old[d:]
+            for t, j in enumerate(on_new):
+                new[N - d + t] = steps[j] if j >= 0 else old[-1]
         return out
 
     def decode(self, x: np.ndarray, state: RobotState, support: Support, layout: Layout) -> Plan:
