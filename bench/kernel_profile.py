@@ -80,11 +80,10 @@ def instrument(source: str) -> str:
     sub("                # the model's minimiser in the working rows' null space, p = Z u",
         "                prof[0] += now(buf) - t_; t_ = now(buf)\n"
         "                # the model's minimiser in the working rows' null space, p = Z u")
-    sub("                if Z.shape[1] > 0:\n                    u = _model_step",
+    sub("                if Z.shape[1] > 0:\n",
         "                prof[1] += now(buf) - t_; t_ = now(buf)\n"
-        "                if Z.shape[1] > 0:\n                    u = _model_step")
-    sub("                                    Z.T @ x, rcond, np.sqrt(mn2), gram_tol)",
-        "                                    Z.T @ x, rcond, np.sqrt(mn2), gram_tol, prof)")
+        "                if Z.shape[1] > 0:\n")
+    sub("Z.T @ x, rcond, np.sqrt(mn2), gram_tol)", "Z.T @ x, rcond, np.sqrt(mn2), gram_tol, prof)")
     sub("                    pred = rr - np.dot(res, res)\n",
         "                    pred = rr - np.dot(res, res)\n                prof[2] += now(buf) - t_\n")
     sub("                pn = np.sqrt(np.dot(p, p))\n                a_hi",

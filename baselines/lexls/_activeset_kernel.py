@@ -154,6 +154,18 @@ def _complement(Qr: Array, k: int, n: int) -> Array:
 
 
 @njit(cache=True)
+def _is_eye(Z: Array) -> bool:
+    """Whether the square ``Z`` is exactly the identity."""
+    n = Z.shape[0]
+    for i in range(n):
+        zi = Z[i]
+        for j in range(n):
+            if zi[j] != (1.0 if i == j else 0.0):
+                return False
+    return True
+
+
+@njit(cache=True)
 def _dphi(alpha: float, axl: Array, sl: Array, lo: Array, up: Array, w2: Array, c0: float,
           c1: float) -> float:
     """Half the derivative along the step of the level's cost at ``x + alpha p``: rows of values
@@ -610,9 +622,13 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     zk = k
                     zfresh = True
                 if Z.shape[1] > 0:
-                    u = _model_step(np.ascontiguousarray(M[:nv]) @ Z, r[:nv], sreg * sreg,
-                                    Z.T @ x, rcond, np.sqrt(mn2), gram_tol)
-                    p = Z @ u
+                    # no working row (the first level): Z is the identity, and its products are
+                    # the operands themselves (the same bits), skipped
+                    eye = Z.shape[1] == n and _is_eye(Z)
+                    Bm = np.ascontiguousarray(M[:nv])
+                    u = _model_step(Bm if eye else Bm @ Z, r[:nv], sreg * sreg,
+                                    x.copy() if eye else Z.T @ x, rcond, np.sqrt(mn2), gram_tol)
+                    p = u if eye else Z @ u
                     res = r + M @ p
                     pred = rr - np.dot(res, res)
             stalled = False
