@@ -100,8 +100,8 @@ def instrument(source: str) -> str:
     sub("                    continue\n            # stationary on W",
         "                    prof[7] += now(buf) - t_\n                    continue\n"
         "            # stationary on W")
-    sub("            if k == 0:\n                break\n            b = np.ascontiguousarray",
-        "            t_ = now(buf)\n            if k == 0:\n                break\n"
+    sub("            if k == 0 or rows == 0:\n                break\n            b = np.ascontiguousarray",
+        "            t_ = now(buf)\n            if k == 0 or rows == 0:\n                break\n"
         "            b = np.ascontiguousarray")
     sub("            if worst < 0:\n                break\n",
         "            prof[8] += now(buf) - t_; t_ = now(buf)\n            if worst < 0:\n                break\n")

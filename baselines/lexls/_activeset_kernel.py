@@ -740,7 +740,8 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                                 vst[i] = 0
                     continue
             # stationary on W (or stalled by rounding): the multipliers of W's inequality rows decide
-            if k == 0:
+            # (none when the level has no term: its gradient is zero, so is every multiplier)
+            if k == 0 or rows == 0:
                 break
             b = np.ascontiguousarray(Qr[:k].T).T @ g
             nu = np.zeros(k)
