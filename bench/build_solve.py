@@ -5,7 +5,7 @@ people, perception errors 0.15 m / 0.05 m/s) and times, at every MPC step, the c
 ``build`` (the lexicographic problem from the state) and the ``solve`` call that follows it (the
 default backend, with the solution's violations). Round by round each configuration runs once
 in this checkout and once in ``--reference``, each in a fresh process (interleaved, so that both
-pay the same machine load), in process CPU time (``time.process_time``: less sensitive than
+pay the same machine load, the order alternating), in process CPU time (``time.process_time``: less sensitive than
 wall time to other processes on a loaded machine); prints the median and 99th percentile of both times per checkout
 and the ratios reference / this.
 
@@ -80,9 +80,12 @@ def main() -> None:
     here = os.path.dirname(HERE)
     controllers = args.controllers.split(",")
     results: dict = {}
-    for _ in range(args.rounds):
+    for round_ in range(args.rounds):
         for controller in controllers:
-            for label, root in (("this", here), ("reference", args.reference)):
+            # the order alternates round by round: whichever runs first in a round ran 2-6 %
+            # slower in CPU time on this host (the same code as both checkouts)
+            order = (("this", here), ("reference", args.reference))
+            for label, root in order if round_ % 2 == 0 else order[::-1]:
                 r = run_in(root, controller, args)
                 acc = results.setdefault((controller, label), {"build": [], "solve": []})
                 acc["build"] += r["build"]
