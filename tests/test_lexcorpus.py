@@ -215,29 +215,65 @@ def test_activeset_warm_start_reaches_the_same_optimum(corpus) -> None:
         np.testing.assert_allclose(warm.violation_norms, cold.violation_norms, rtol=1e-6, atol=1e-8)
 
 
-def test_activeset_restarts_from_zero_where_its_warm_start_cycles() -> None:
-    """A `fine` MPC_TTD problem (recorded from results/fine's scenario
-    z24-p0.150-v0.000-k0035, the MPC's carried answer as x0) on which the method started from
-    that answer reaches its iteration cap; the backend then solves it once more from 0, and
-    that answer is certified."""
-    from baselines.lexls import activeset_, sequential_
-
+def _warm_cycle_problem():
+    """A `fine` MPC_TTD problem recorded from results/fine's scenario z24-p0.150-v0.000-k0035,
+    with the MPC's carried answer as x0, on which the method with Bland's rule after 3 zero
+    steps (until 2026-12-23) cycled to its iteration cap from x0."""
     data = np.load(os.path.join(os.path.dirname(__file__), "data", "activeset_warm_cycle.npz"))
     problem = LexProblem.from_stacked(data["A"], data["lower"], data["upper"], data["weights"],
                                       data["bp"], [str(n) for n in data["names"]])
-    x0 = data["x0"]
+    return problem, data
+
+
+def test_activeset_solves_the_recorded_warm_cycle_from_its_warm_start() -> None:
+    """With the bands' widening before Bland's rule (``BLAND_AFTER``), the recorded cycle is
+    gone: from the carried answer the kernel itself succeeds, without the restart, and the
+    answer is certified."""
+    from baselines.lexls import activeset_, sequential_
+
+    problem, data = _warm_cycle_problem()
     assert sequential_.merged_attempt(problem, 1e-10, sequential_.OPTIONS["widen"]) is None
-    kern = activeset_._compiled()
-    o = activeset_.OPTIONS
-    starts = np.concatenate([[0], data["bp"]]).astype(np.int64)
-    args = (np.array(data["A"]), np.array(data["lower"]), np.array(data["upper"]),
-            np.array(data["weights"]), starts)
-    tail = (o["reg"], o["rank_tol"], o["rcond"], o["dual_tol"], o["decrease_tol"], o["max_iter"], o["gram_tol"])
-    assert kern.solve(*args, np.array(x0), *tail)[1] == kern.MAX_ITER  # the cycle, from x0
-    sol = solve(problem, backend="activeset", x0=x0, merged_first=False)
-    assert sol.extras["restarted"]
+    sol = solve(problem, backend="activeset", x0=data["x0"], merged_first=False)
+    assert not sol.extras["restarted"]
     assert all(c.ok for c in certify(problem, sol.x))
-    assert not solve(problem, backend="activeset", merged_first=False).extras["restarted"]
+    assert sum(sol.extras["level_iterations"]) < 1000  # the cap from x0 was 2050 a level
+
+
+def test_activeset_restarts_from_zero_where_its_warm_start_fails(monkeypatch) -> None:
+    """Where the kernel fails from the warm start (its iteration cap), the backend solves the
+    problem once more from 0 and says so; that answer is certified, and a failure from 0 too
+    raises SolverError naming the level."""
+    from baselines.lexls import SolverError, activeset_
+
+    problem, data = _warm_cycle_problem()
+    real = activeset_._compiled()
+    calls = []
+
+    class CapFromWarmStart:  # the real kernel, except that it "cycles" from any start but 0
+        OK, MAX_ITER = real.OK, real.MAX_ITER
+
+        @staticmethod
+        def solve(*args):
+            calls.append(bool(np.any(args[5])))
+            x, code, at, iters, widened = real.solve(*args)
+            if np.any(args[5]):
+                return x, real.MAX_ITER, 3, iters, widened
+            return x, code, at, iters, widened
+
+    monkeypatch.setattr(activeset_, "_compiled", lambda: CapFromWarmStart)
+    sol = solve(problem, backend="activeset", x0=data["x0"], merged_first=False)
+    assert calls == [True, False] and sol.extras["restarted"]
+    assert all(c.ok for c in certify(problem, sol.x))
+
+    class CapAlways(CapFromWarmStart):
+        @staticmethod
+        def solve(*args):
+            x, _code, _at, iters, widened = real.solve(*args)
+            return x, real.MAX_ITER, 3, iters, widened
+
+    monkeypatch.setattr(activeset_, "_compiled", lambda: CapAlways)
+    with pytest.raises(SolverError, match=r"iteration cap at level 3 \('collision@3'\)"):
+        solve(problem, backend="activeset", x0=data["x0"], merged_first=False)
 
 
 def test_activeset_rejects_bad_options_by_name(corpus) -> None:

@@ -15,6 +15,13 @@ Array = NDArray[np.float64]
 # exit codes of :func:`solve`
 OK, MAX_ITER, NONFINITE = 0, 1, 2
 
+#: Zero-length steps in a row after which a level's leaving row is chosen by Bland's rule (the
+#: wrong-signed row of smallest index) instead of the most wrong multiplier. The bands' widening
+#: at a degenerate vertex comes first (after 20, and it restarts the count), so Bland's rule is
+#: the last resort against cycling: after 3, as until 2026-12-23, it ran most of the degenerate
+#: pivots at the `fine` objectives' optimum (the point no longer moving), one row at a time.
+BLAND_AFTER = 50
+
 
 @njit(cache=True)
 def _orth_add(Qr: Array, Rr: Array, k: int, c: Array, rank_tol: float) -> bool:
@@ -661,7 +668,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                                   sreg * sreg * np.dot(p, p), a_hi)
                 k_before = k
                 if block >= 0 and alpha == 0.0 and zero_steps >= 20 and wid[block] <= 1e-9:
-                    # still cycling at a degenerate vertex under Bland's rule: every kept row at
+                    # still stepping nowhere at a degenerate vertex: every kept row at
                     # a band edge (outside W) moves that edge out by a rounding-size, distinct
                     # amount, ~1e-12 (1 + |a x|) (tenfold on each repeat for a row, at most
                     # 1e-9), which breaks the ties (the perturbation remedy of active-set
@@ -713,14 +720,14 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                                 vst[i] = 1
                                 joined += 1
                     zero_steps += 1
-                    if zero_steps >= 3:
+                    if zero_steps >= BLAND_AFTER:
                         bland = True
                     if joined > 0:
                         continue
                     stalled = True
                 else:
                     zero_steps = zero_steps + 1 if alpha == 0.0 else 0
-                    if zero_steps >= 3:
+                    if zero_steps >= BLAND_AFTER:
                         bland = True
                     if alpha > 0.0:
                         x = x + alpha * p
@@ -750,7 +757,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 for q in range(j + 1, k):
                     acc -= Rr[j, q] * nu[q]
                 nu[j] = acc / Rr[j, j]
-            # the row leaving: the most wrong multiplier; after repeated zero steps (a
+            # the row leaving: the most wrong multiplier; after BLAND_AFTER zero steps in a row (a
             # degenerate vertex: more rows at a bound than variables) Bland's rule instead, the
             # wrong-signed row of smallest index (the ratio test already takes the smallest
             # index among ties), which cannot cycle

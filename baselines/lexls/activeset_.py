@@ -27,7 +27,7 @@ One level, from a feasible ``x`` and a working set ``W`` of kept rows held at a 
 4. When the step's predicted decrease vanishes, ``x`` is stationary on ``W``; the multipliers
    ``C_W^T nu = grad f_k`` decide: a kept inequality row whose multiplier has the wrong sign leaves
    ``W``; if none, the level is at its optimum (KKT of the convex level). Degenerate vertices get
-   Bland's rule, then distinct rounding-size widenings of the bands at their edge.
+   distinct rounding-size widenings of the bands at their edge, then Bland's rule.
 
 The last level adds ``reg N^2 ||x||^2`` (``N`` its largest weighted row norm): among optima the
 minimum-norm ``x``, as the sequential backend does. A level's equality rows are held at their
