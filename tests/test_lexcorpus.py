@@ -314,3 +314,26 @@ def test_activeset_solves_the_paper_steps_that_once_reached_its_iteration_cap() 
         assert np.all(np.isfinite(sol.x)) and not sol.extras["merged"], meta
         # the first level at its optimum (nothing above it: the certificate's level 0 is exact)
         assert certify(problem, sol.x)[0].ok, meta
+
+
+@pytest.mark.xfail(strict=True, reason="known since 9fe6e0e: a cycle of short non-zero steps never "
+                   "reaches Bland's rule (BLAND_AFTER counts zero-length steps in a row) nor the "
+                   "widening; the MPC's safety net (the cascade) solved this step")
+def test_activeset_solves_the_recorded_tiny_step_cycle() -> None:
+    """A `fine` problem recorded from results/rl/heldout_activeset (ppo_grid,
+    z32-p0.150-v0.050-k0018, the one step of its 1 117 186 that needed the retry backend): from
+    the MPC's carried answer and from 0 the kernel reaches its iteration cap at `collision@15`
+    (971 iterations), with no widening. The kernel of 8df849f (Bland's rule after 3 zero steps)
+    solved it. Strict: when a fix lands, this test fails until the marker goes."""
+    from baselines.lexls import activeset_
+
+    data = np.load(os.path.join(os.path.dirname(__file__), "data", "activeset_tiny_step_cycle.npz"))
+    kern = activeset_._compiled()
+    o = activeset_.OPTIONS
+    starts = np.concatenate([[0], data["bp"]]).astype(np.int64)
+    args = (np.array(data["A"]), np.array(data["lower"]), np.array(data["upper"]),
+            np.array(data["weights"]), starts)
+    tail = (o["reg"], o["rank_tol"], o["rcond"], o["dual_tol"], o["decrease_tol"], o["max_iter"],
+            o["gram_tol"])
+    for x0 in (np.array(data["x0"]), np.zeros(data["A"].shape[1])):
+        assert kern.solve(*args, x0, *tail)[1] == kern.OK
