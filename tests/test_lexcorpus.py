@@ -215,14 +215,22 @@ def test_activeset_warm_start_reaches_the_same_optimum(corpus) -> None:
         np.testing.assert_allclose(warm.violation_norms, cold.violation_norms, rtol=1e-6, atol=1e-8)
 
 
+def _recorded(name: str):
+    """A recorded MPC problem of ``tests/data`` (its stack and the MPC's carried answer ``x0``)
+    as ``(LexProblem, the npz's arrays)``; levels named as recorded, else by index."""
+    data = np.load(os.path.join(os.path.dirname(__file__), "data", name))
+    names = ([str(n) for n in data["names"]] if "names" in data.files
+             else [f"level {i}" for i in range(len(data["bp"]))])
+    problem = LexProblem.from_stacked(data["A"], data["lower"], data["upper"], data["weights"],
+                                      data["bp"], names)
+    return problem, data
+
+
 def _warm_cycle_problem():
     """A `fine` MPC_TTD problem recorded from results/fine's scenario z24-p0.150-v0.000-k0035,
     with the MPC's carried answer as x0, on which the method with Bland's rule after 3 zero
     steps (until 2026-12-23) cycled to its iteration cap from x0."""
-    data = np.load(os.path.join(os.path.dirname(__file__), "data", "activeset_warm_cycle.npz"))
-    problem = LexProblem.from_stacked(data["A"], data["lower"], data["upper"], data["weights"],
-                                      data["bp"], [str(n) for n in data["names"]])
-    return problem, data
+    return _recorded("activeset_warm_cycle.npz")
 
 
 def test_activeset_solves_the_recorded_warm_cycle_from_its_warm_start() -> None:
@@ -316,24 +324,16 @@ def test_activeset_solves_the_paper_steps_that_once_reached_its_iteration_cap() 
         assert certify(problem, sol.x)[0].ok, meta
 
 
-@pytest.mark.xfail(strict=True, reason="known since 9fe6e0e: a cycle of short non-zero steps never "
-                   "reaches Bland's rule (BLAND_AFTER counts zero-length steps in a row) nor the "
-                   "widening; the MPC's safety net (the cascade) solved this step")
+@pytest.mark.xfail(strict=True, raises=LexError,
+                   reason="known since 9fe6e0e: a cycle of short non-zero steps never reaches "
+                   "Bland's rule (BLAND_AFTER counts zero-length steps in a row) nor the widening; "
+                   "the MPC's safety net (the cascade) solved this step")
 def test_activeset_solves_the_recorded_tiny_step_cycle() -> None:
     """A `fine` problem recorded from results/rl/heldout_activeset (ppo_grid,
     z32-p0.150-v0.050-k0018, the one step of its 1 117 186 that needed the retry backend): from
     the MPC's carried answer and from 0 the kernel reaches its iteration cap at `collision@15`
     (971 iterations), with no widening. The kernel of 8df849f (Bland's rule after 3 zero steps)
-    solved it. Strict: when a fix lands, this test fails until the marker goes."""
-    from baselines.lexls import activeset_
-
-    data = np.load(os.path.join(os.path.dirname(__file__), "data", "activeset_tiny_step_cycle.npz"))
-    kern = activeset_._compiled()
-    o = activeset_.OPTIONS
-    starts = np.concatenate([[0], data["bp"]]).astype(np.int64)
-    args = (np.array(data["A"]), np.array(data["lower"]), np.array(data["upper"]),
-            np.array(data["weights"]), starts)
-    tail = (o["reg"], o["rank_tol"], o["rcond"], o["dual_tol"], o["decrease_tol"], o["max_iter"],
-            o["gram_tol"])
-    for x0 in (np.array(data["x0"]), np.zeros(data["A"].shape[1])):
-        assert kern.solve(*args, x0, *tail)[1] == kern.OK
+    solved it from both. Strict: when a fix lands, this test fails until the marker goes."""
+    problem, data = _recorded("activeset_tiny_step_cycle.npz")
+    assert not solve(problem, backend="activeset", x0=data["x0"], merged_first=False).extras["restarted"]
+    solve(problem, backend="activeset", merged_first=False)  # from 0
