@@ -324,16 +324,18 @@ def test_activeset_solves_the_paper_steps_that_once_reached_its_iteration_cap() 
         assert certify(problem, sol.x)[0].ok, meta
 
 
-@pytest.mark.xfail(strict=True, raises=LexError,
-                   reason="known since 9fe6e0e: a cycle of short non-zero steps never reaches "
-                   "Bland's rule (BLAND_AFTER counts zero-length steps in a row) nor the widening; "
-                   "the MPC's safety net (the cascade) solved this step")
 def test_activeset_solves_the_recorded_tiny_step_cycle() -> None:
     """A `fine` problem recorded from results/rl/heldout_activeset (ppo_grid,
-    z32-p0.150-v0.050-k0018, the one step of its 1 117 186 that needed the retry backend): from
-    the MPC's carried answer and from 0 the kernel reaches its iteration cap at `collision@15`
-    (971 iterations), with no widening. The kernel of 8df849f (Bland's rule after 3 zero steps)
-    solved it from both. Strict: when a fix lands, this test fails until the marker goes."""
+    z32-p0.150-v0.050-k0018, the one step of its 1 117 186 that needed the retry backend at
+    9fe6e0e): at `collision@15` the kernel cycled through 12 blocking steps at one degenerate
+    vertex, 11 of them of zero length and one of 2.75e-17, which reset the count of zero-length
+    steps, so neither the widening (after 20) nor Bland's rule (after 50) came and the kernel
+    reached its iteration cap (971 iterations) from the MPC's carried answer and from 0. Steps
+    that do not move ``x`` beyond rounding now count as zero-length: the widening breaks the
+    cycle (52 iterations at that level)."""
     problem, data = _recorded("activeset_tiny_step_cycle.npz")
-    assert not solve(problem, backend="activeset", x0=data["x0"], merged_first=False).extras["restarted"]
-    solve(problem, backend="activeset", merged_first=False)  # from 0
+    for x0 in (data["x0"], None):
+        sol = solve(problem, backend="activeset", x0=x0, merged_first=False)
+        assert not sol.extras["restarted"] and sol.extras["widened"] > 0
+        assert sol.extras["level_iterations"][15] < 200
+        assert all(c.ok for c in certify(problem, sol.x))

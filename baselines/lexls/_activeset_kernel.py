@@ -726,7 +726,10 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                         continue
                     stalled = True
                 else:
-                    zero_steps = zero_steps + 1 if alpha == 0.0 else 0
+                    # a step too short to move x beyond rounding counts as zero-length too: a
+                    # cycle of such steps at a degenerate vertex (one of 1e-17 among zeros, seen
+                    # in the RL evaluation) must reach the widening and Bland's rule
+                    zero_steps = zero_steps + 1 if alpha * pn <= 1e-15 * (1.0 + xn) else 0
                     if zero_steps >= BLAND_AFTER:
                         bland = True
                     if alpha > 0.0:
