@@ -21,6 +21,10 @@ OK, MAX_ITER, NONFINITE = 0, 1, 2
 #: the last resort against cycling: after 3, as until 2026-12-23, it ran most of the degenerate
 #: pivots at the `fine` objectives' optimum (the point no longer moving), one row at a time.
 BLAND_AFTER = 50
+#: The line search's first breakpoints tried one by one (smallest first) before it sorts the rest:
+#: of `fine` MPC_PS's line searches the minimum lies at one of the first 4 breakpoints or past the
+#: last one in 89 % (of ~100 breakpoints on average).
+LINE_PROBES = 4
 
 
 @njit(cache=True)
@@ -191,8 +195,12 @@ def _dphi(alpha: float, axl: Array, sl: Array, lo: Array, up: Array, w2: Array, 
 def _line_min(axl: Array, sl: Array, lo: Array, up: Array, w2: Array, c0: float, c1: float,
               a_hi: float) -> float:
     """The minimiser over ``[0, a_hi]`` of the level's convex piecewise-quadratic cost along the
-    step (its derivative is piecewise linear and non-decreasing: a binary search over the
-    breakpoints, then the zero of the linear piece)."""
+    step. Its derivative is piecewise linear and non-decreasing: the first breakpoint where it is
+    >= 0 is found (the last breakpoint first, then the ``LINE_PROBES`` smallest by selection,
+    then a binary search over the rest, sorted), then the zero of the linear piece before it.
+    Where the derivative is monotone in floating point too, this is the breakpoint a binary
+    search over all of them sorted finds, and the same values of the derivative give the same
+    bits."""
     mk = axl.size
     bps = np.empty(2 * mk + 1)
     nb = 0
@@ -207,20 +215,60 @@ def _line_min(axl: Array, sl: Array, lo: Array, up: Array, w2: Array, c0: float,
     if np.isfinite(a_hi):
         bps[nb] = a_hi
         nb += 1
-    bps = np.sort(bps[:nb])
-    j0 = 0
-    j1 = nb
-    while j0 < j1:
-        mid = (j0 + j1) // 2
-        if _dphi(bps[mid], axl, sl, lo, up, w2, c0, c1) >= 0.0:
-            j1 = mid
+    # j0: the first breakpoint (in ascending order) where the derivative is >= 0, nb if none
+    # (the derivative is non-decreasing). Most line minima lie at one of the first few
+    # breakpoints or past the last, so: the last one first, then the smallest ones by selection,
+    # and only then a sort and a binary search over the rest
+    j0 = nb
+    left = 0.0
+    d_right = 0.0
+    if nb > 0:
+        jmax = 0
+        for j in range(1, nb):
+            if bps[j] > bps[jmax]:
+                jmax = j
+        d_last = _dphi(bps[jmax], axl, sl, lo, up, w2, c0, c1)
+        if d_last < 0.0:
+            left = bps[jmax]
+            d_left = d_last
         else:
-            j0 = mid + 1
-    left = bps[j0 - 1] if j0 > 0 else 0.0
-    d_left = _dphi(left, axl, sl, lo, up, w2, c0, c1)
+            j0 = -1
+            d_prev = 0.0
+            for j in range(min(nb, LINE_PROBES)):
+                jm = j  # the j-th smallest into place j (a partial selection sort)
+                for t in range(j + 1, nb):
+                    if bps[t] < bps[jm]:
+                        jm = t
+                bps[j], bps[jm] = bps[jm], bps[j]
+                d_j = _dphi(bps[j], axl, sl, lo, up, w2, c0, c1)
+                if d_j >= 0.0:
+                    j0 = j
+                    d_right = d_j
+                    break
+                d_prev = d_j
+            if j0 < 0:  # beyond the probes: the rest sorted, a binary search over them
+                lo_j = min(nb, LINE_PROBES)
+                bps[lo_j:nb] = np.sort(bps[lo_j:nb])
+                j1 = nb - 1  # the last breakpoint's derivative is >= 0
+                j0 = lo_j
+                while j0 < j1:
+                    mid = (j0 + j1) // 2
+                    if _dphi(bps[mid], axl, sl, lo, up, w2, c0, c1) >= 0.0:
+                        j1 = mid
+                    else:
+                        j0 = mid + 1
+                left = bps[j0 - 1]
+                d_left = _dphi(left, axl, sl, lo, up, w2, c0, c1)
+                d_right = _dphi(bps[j0], axl, sl, lo, up, w2, c0, c1)
+            elif j0 > 0:
+                left = bps[j0 - 1]
+                d_left = d_prev
+            else:
+                d_left = _dphi(0.0, axl, sl, lo, up, w2, c0, c1)
+    else:
+        d_left = _dphi(0.0, axl, sl, lo, up, w2, c0, c1)
     if j0 < nb:  # the zero lies in [left, bps[j0]], where the derivative is linear
         right = bps[j0]
-        d_right = _dphi(right, axl, sl, lo, up, w2, c0, c1)
         if d_right <= d_left:
             return right
         return min(max(left - d_left * (right - left) / (d_right - d_left), left), right)
