@@ -463,7 +463,11 @@ def test_activeset_line_search_is_the_sorted_binary_search_bit_for_bit():
     """The kernel's exact line search gives the plain sorted binary search's step, bit for bit, on
     random levels (one- and two-sided rows, equalities, rows the step does not move, ties, a cap
     or none, few and many rows): a rewrite for speed must keep every result (a partition-based
-    search, no sort, was tried on 2026-12-23 and passed this, but was slower: docs/solver.md)."""
+    search, no sort, was tried on 2026-12-23 and passed this, but was slower: docs/solver.md).
+    The kernel's search since 2026-12-24 (the last breakpoint, then the ``LINE_PROBES``
+    smallest, then a sort of the rest) takes each of its paths here: the minimum past the last
+    breakpoint (139 of the 400 trials), at breakpoint 0 (109) or another probed one (98), beyond
+    the probes (45), no breakpoint at all (9)."""
     from baselines.lexls import _activeset_kernel as kern
 
     rng = np.random.default_rng(7)
