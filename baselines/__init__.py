@@ -15,13 +15,62 @@ from baselines.registry import Strategy, register_strategy, strategy
 __all__ = ["MPCPolicy", "Strategy", "make", "names", "register_strategy", "strategy", "warm_up"]
 
 
-def warm_up() -> float:
+def warm_up(parallel: bool = False) -> float:
     """Compile (or load from numba's cache) every kernel an MPC episode runs: the default
     ``activeset`` solver, the MPC's collision rows and the env's geometry; returns the seconds it
     took. A parent process calls it before starting workers, so that on a fresh installation
-    they load the cache instead of each compiling."""
+    they load the cache instead of each compiling.
+
+    With ``parallel``, where the solver has no cache yet (a fresh installation: it takes ~40 s of
+    the ~52 s), a second Python process compiles it while this one compiles the rest, and this one
+    then loads what it wrote (on 2 cores ~40 s instead of ~52 s). Where that process cannot run or
+    fails, this one compiles the solver itself. The evaluation harness, which starts worker
+    processes anyway, uses it."""
+    import time
+
     from baselines.lexls.activeset_ import warm_up as warm_up_solver
     from baselines.mpc._build_kernel import warm_up as warm_up_build
     from ttd_gym.geometry import warm_up as warm_up_geometry
 
-    return warm_up_solver() + warm_up_build() + warm_up_geometry()
+    t0 = time.perf_counter()
+    child = _start_solver_compile() if parallel and not _solver_cached() else None
+    warm_up_build()
+    warm_up_geometry()
+    if child is not None:
+        try:
+            child.wait()
+        except BaseException:  # interrupted: do not leave it compiling
+            child.kill()
+            raise
+    warm_up_solver()  # loads the cache the second process wrote (or compiles)
+    return time.perf_counter() - t0
+
+
+def _solver_cached() -> bool:
+    """Whether numba's cache index of the ``activeset`` solver exists (True where that cannot be
+    told: then no second process is started)."""
+    import os
+
+    from baselines.lexls import activeset_
+
+    try:
+        return bool(os.path.exists(activeset_._compiled().solve._cache._cache_file._index_path))
+    except Exception:  # numba's cache internals differ, or numba is missing (the solver says so)
+        return True
+
+
+def _start_solver_compile():
+    """A second Python process compiling the ``activeset`` solver into numba's cache, or None."""
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ)
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-c", "from baselines.lexls.activeset_ import warm_up; warm_up()"],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return None

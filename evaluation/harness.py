@@ -281,7 +281,7 @@ def _local(tasks: list[Task], runner: Runner, env_kwargs: Any, controller: Any, 
 
     from baselines import warm_up
 
-    seconds = warm_up()  # the workers load numba's cache
+    seconds = warm_up(parallel=True)  # the workers load numba's cache
     if seconds > 3.0:
         print(f"ttd-gym: compiled the solver and geometry kernels in {seconds:.0f} s (the first run "
               "of an installation; later runs load numba's cache)", file=sys.stderr)

@@ -612,6 +612,26 @@ def test_warm_up_compiles_the_signature_the_mpc_calls():
     assert out.stdout.split() == ["1", "1", "True"], out.stdout + out.stderr
 
 
+def test_parallel_warm_up_compiles_the_solver_in_a_second_process_and_falls_back(monkeypatch):
+    """``warm_up(parallel=True)``: where the solver has no cache, a second Python process compiles
+    it (here it only loads the cache: it must run and exit 0 from any working directory); where
+    that process cannot start, this one compiles the solver itself; where the cache exists, no
+    second process starts."""
+    import baselines
+
+    child = baselines._start_solver_compile()
+    assert child is not None and child.wait(timeout=300) == 0
+    started = []
+    monkeypatch.setattr(baselines, "_solver_cached", lambda: False)
+    monkeypatch.setattr(baselines, "_start_solver_compile", lambda: started.append(1))  # None: no process
+    assert baselines.warm_up(parallel=True) >= 0.0 and started == [1]
+    monkeypatch.setattr(baselines, "_solver_cached", lambda: True)
+    assert baselines.warm_up(parallel=True) >= 0.0 and started == [1]
+    from baselines.lexls.activeset_ import _compiled
+
+    assert _compiled().solve.signatures  # the solver is ready in this process
+
+
 def test_blocks_reject_a_predicted_com_of_the_wrong_shape():
     model = MPCModel(RobotConfig(), preset("fine"))
     state = Plant(RobotConfig(), preset("fine")).initial_state()
