@@ -21,11 +21,12 @@ def warm_up(parallel: bool = False) -> float:
     took. A parent process calls it before starting workers, so that on a fresh installation
     they load the cache instead of each compiling.
 
-    With ``parallel``, where the solver has no cache yet (a fresh installation: it takes ~40 s of
-    the ~52 s), a second Python process compiles it while this one compiles the rest, and this one
-    then loads what it wrote (on 2 cores ~40 s instead of ~52 s). Where that process cannot run or
-    fails, this one compiles the solver itself. The evaluation harness, which starts worker
-    processes anyway, uses it."""
+    With ``parallel``, where the solver has no cache yet (a fresh installation: it takes ~39 s of
+    the ~47 s), a second Python process compiles it while this one compiles the rest, and this one
+    then loads what it wrote (on 2 cores ~34 s instead of ~47 s). Where that process cannot
+    start, fails or runs past 10 min, this one compiles the solver itself. The evaluation
+    harness, which starts worker processes anyway, uses it."""
+    import subprocess
     import time
 
     from baselines.lexls.activeset_ import warm_up as warm_up_solver
@@ -38,6 +39,9 @@ def warm_up(parallel: bool = False) -> float:
     warm_up_geometry()
     if child is not None:
         try:
+            child.wait(timeout=600)  # (~40 s; a process that hangs is given up, below)
+        except subprocess.TimeoutExpired:
+            child.kill()
             child.wait()
         except BaseException:  # interrupted: do not leave it compiling
             child.kill()
@@ -71,6 +75,6 @@ def _start_solver_compile():
     try:
         return subprocess.Popen(
             [sys.executable, "-c", "from baselines.lexls.activeset_ import warm_up; warm_up()"],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
         return None

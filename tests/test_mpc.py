@@ -615,8 +615,8 @@ def test_warm_up_compiles_the_signature_the_mpc_calls():
 def test_parallel_warm_up_compiles_the_solver_in_a_second_process_and_falls_back(monkeypatch):
     """``warm_up(parallel=True)``: where the solver has no cache, a second Python process compiles
     it (here it only loads the cache: it must run and exit 0 from any working directory); where
-    that process cannot start, this one compiles the solver itself; where the cache exists, no
-    second process starts."""
+    that process cannot start or hangs past the timeout (then it is killed), this one compiles the
+    solver itself; where the cache exists, no second process starts."""
     import baselines
 
     child = baselines._start_solver_compile()
@@ -625,7 +625,24 @@ def test_parallel_warm_up_compiles_the_solver_in_a_second_process_and_falls_back
     monkeypatch.setattr(baselines, "_solver_cached", lambda: False)
     monkeypatch.setattr(baselines, "_start_solver_compile", lambda: started.append(1))  # None: no process
     assert baselines.warm_up(parallel=True) >= 0.0 and started == [1]
+    import subprocess
+
+    class Hangs:  # a second process that never ends: given up after the timeout, and killed
+        killed = False
+
+        def wait(self, timeout=None):
+            if timeout is not None and not self.killed:
+                raise subprocess.TimeoutExpired("python", timeout)
+            return -9
+
+        def kill(self):
+            self.killed = True
+
+    hung = Hangs()
+    monkeypatch.setattr(baselines, "_start_solver_compile", lambda: hung)
+    assert baselines.warm_up(parallel=True) >= 0.0 and hung.killed
     monkeypatch.setattr(baselines, "_solver_cached", lambda: True)
+    monkeypatch.setattr(baselines, "_start_solver_compile", lambda: started.append(1))
     assert baselines.warm_up(parallel=True) >= 0.0 and started == [1]
     from baselines.lexls.activeset_ import _compiled
 
