@@ -617,6 +617,8 @@ def test_parallel_warm_up_compiles_the_solver_in_a_second_process_and_falls_back
     it (here it only loads the cache: it must run and exit 0 from any working directory); where
     that process cannot start or hangs past the timeout (then it is killed), this one compiles the
     solver itself; where the cache exists, no second process starts."""
+    import subprocess
+
     import baselines
 
     child = baselines._start_solver_compile()
@@ -625,7 +627,6 @@ def test_parallel_warm_up_compiles_the_solver_in_a_second_process_and_falls_back
     monkeypatch.setattr(baselines, "_solver_cached", lambda: False)
     monkeypatch.setattr(baselines, "_start_solver_compile", lambda: started.append(1))  # None: no process
     assert baselines.warm_up(parallel=True) >= 0.0 and started == [1]
-    import subprocess
 
     class Hangs:  # a second process that never ends: given up after the timeout, and killed
         killed = False

@@ -221,6 +221,7 @@ def _line_min(axl: Array, sl: Array, lo: Array, up: Array, w2: Array, c0: float,
     # and only then a sort and a binary search over the rest
     j0 = nb
     left = 0.0
+    d_left = 0.0
     d_right = 0.0
     if nb > 0:
         jmax = 0
@@ -263,9 +264,7 @@ def _line_min(axl: Array, sl: Array, lo: Array, up: Array, w2: Array, c0: float,
             elif j0 > 0:
                 left = bps[j0 - 1]
                 d_left = d_prev
-            else:
-                d_left = _dphi(0.0, axl, sl, lo, up, w2, c0, c1)
-    else:
+    if j0 == 0:  # no breakpoint, or the derivative already >= 0 at the first: the piece from 0
         d_left = _dphi(0.0, axl, sl, lo, up, w2, c0, c1)
     if j0 < nb:  # the zero lies in [left, bps[j0]], where the derivative is linear
         right = bps[j0]
@@ -752,7 +751,11 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     if k != k_before:
                         zfresh = False
                 xn = np.sqrt(np.dot(x, x))
-                if alpha * pn <= 1e-15 * (1.0 + xn) and k == k_before:
+                # a step too short to move x beyond rounding counts as zero-length (a cycle of
+                # such steps at a degenerate vertex, one of 1e-17 among zeros, seen in the RL
+                # evaluation, must reach the widening and Bland's rule)
+                moved = alpha * pn > 1e-15 * (1.0 + xn)
+                if not moved and k == k_before:
                     # no real move: satisfied rows at their bound that the step would violate
                     # join the model (exact at the bound, an over-estimate on their satisfied
                     # side), and the step is recomputed; if there are none, the model promises
@@ -774,10 +777,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                         continue
                     stalled = True
                 else:
-                    # a step too short to move x beyond rounding counts as zero-length too: a
-                    # cycle of such steps at a degenerate vertex (one of 1e-17 among zeros, seen
-                    # in the RL evaluation) must reach the widening and Bland's rule
-                    zero_steps = zero_steps + 1 if alpha * pn <= 1e-15 * (1.0 + xn) else 0
+                    zero_steps = 0 if moved else zero_steps + 1
                     if zero_steps >= BLAND_AFTER:
                         bland = True
                     if alpha > 0.0:
