@@ -17,9 +17,9 @@ __all__ = ["MPCPolicy", "Strategy", "make", "names", "register_strategy", "strat
 
 def warm_up(parallel: bool = False) -> float:
     """Compile (or load from numba's cache) every kernel an MPC episode runs: the default
-    ``activeset`` solver, the MPC's collision rows and the env's geometry; returns the seconds it
-    took. A parent process calls it before starting workers, so that on a fresh installation
-    they load the cache instead of each compiling.
+    ``activeset`` solver, its merged QP's call of quadprog, the MPC's collision rows and the env's
+    geometry; returns the seconds it took. A parent process calls it before starting workers, so
+    that on a fresh installation they load the cache instead of each compiling.
 
     With ``parallel``, where the solver has no cache yet (a fresh installation: it takes ~39 s of
     the ~47 s), a second Python process compiles it while this one compiles the rest, and this one
@@ -29,6 +29,7 @@ def warm_up(parallel: bool = False) -> float:
     import subprocess
     import time
 
+    from baselines.lexls._quadprog_kernel import warm_up as warm_up_merged
     from baselines.lexls.activeset_ import warm_up as warm_up_solver
     from baselines.mpc._build_kernel import warm_up as warm_up_build
     from ttd_gym.geometry import warm_up as warm_up_geometry
@@ -37,6 +38,7 @@ def warm_up(parallel: bool = False) -> float:
     child = _start_solver_compile() if parallel and not _solver_cached() else None
     warm_up_build()
     warm_up_geometry()
+    warm_up_merged()
     if child is not None:
         try:
             child.wait(timeout=600)  # (~40 s; a process that hangs is given up, below)

@@ -53,11 +53,11 @@ def worker(controller: str, preset: str, steps: int, crowd_size: int, errors: bo
         ctrl = controller
     # numba: compile or load the cached kernels outside the timing (whichever this checkout has:
     # the activeset solver, the MPC's default since 2026-12-17, the MPC's collision rows since
-    # 2026-12-23, and the env's geometry kernels)
+    # 2026-12-23, the merged QP's quadprog call since 2026-12-24, and the env's geometry kernels)
     import importlib
 
-    for name in ("baselines.lexls.activeset_", "baselines.mpc._build_kernel", "ttd_gym._entry_kernel",
-                 "ttd_gym._clearance_kernel"):
+    for name in ("baselines.lexls.activeset_", "baselines.lexls._quadprog_kernel",
+                 "baselines.mpc._build_kernel", "ttd_gym._entry_kernel", "ttd_gym._clearance_kernel"):
         try:
             module = importlib.import_module(name)
         except ImportError:

@@ -339,3 +339,19 @@ def test_activeset_solves_the_recorded_tiny_step_cycle() -> None:
         assert not sol.extras["restarted"] and sol.extras["widened"] > 0
         assert sol.extras["level_iterations"][15] < 200
         assert all(c.ok for c in certify(problem, sol.x))
+
+
+def test_merged_qp_compiled_call_keeps_the_wrappers_bits(corpus, monkeypatch) -> None:
+    """On every recorded MPC problem the merged QP (rows gathered and quadprog's routine called
+    in compiled code) gives the bits that gathering with NumPy and calling solve_qp gives, or is
+    infeasible on the same problems."""
+    from baselines.lexls import sequential_
+
+    compiled = [sequential_.merged_attempt(p, 1e-10, 1e-12) for p, _m in corpus]
+    monkeypatch.setattr(sequential_, "_KERNEL", [None, None])
+    wrapped = [sequential_.merged_attempt(p, 1e-10, 1e-12) for p, _m in corpus]
+    assert sum(x is not None for x in compiled) > 40
+    for a, b in zip(compiled, wrapped, strict=True):
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert a.tobytes() == b.tobytes()

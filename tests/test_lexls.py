@@ -494,3 +494,67 @@ def test_activeset_line_search_is_the_sorted_binary_search_bit_for_bit():
         got = kern._line_min(axl, sl, lo, up, w2, c0, c1, a_hi)
         want = _line_min_sorted(axl, sl, lo, up, w2, c0, c1, a_hi, kern._dphi)
         assert np.float64(got).tobytes() == np.float64(want).tobytes(), (trial, got, want)
+
+
+def test_compiled_quadprog_call_is_solve_qp_bit_for_bit() -> None:
+    """The merged QP's and the sequential backend's quadprog call without its Python wrapper
+    (baselines.lexls._quadprog_kernel: the same routine on the same inputs) returns solve_qp's
+    bits: x and the multipliers, on QPs with equality, inequality and no rows; the same errors on
+    inconsistent rows and on a cost that is not positive definite."""
+    import quadprog
+
+    from baselines.lexls import _quadprog_kernel as kernel
+    from baselines.lexls.sequential_ import _Infeasible, _qp
+
+    fn = kernel.routine()
+    assert fn is not None  # (the pinned quadprog is a verified version)
+    rng = np.random.default_rng(7)
+    for trial in range(40):
+        n, m = int(rng.integers(2, 12)), int(rng.integers(0, 30))
+        M = rng.normal(size=(n + 3, n))
+        P = M.T @ M + 0.1 * np.eye(n)
+        q = rng.normal(size=n)
+        C = rng.normal(size=(m, n))
+        b = rng.normal(size=m) - (1.0 if trial % 4 else -3.0)  # some trials infeasible
+        meq = int(rng.integers(0, min(m, n) + 1)) if m else 0
+        try:
+            z, _f, _xu, _it, lag, _act = (quadprog.solve_qp(P, -q, C.T, b, meq) if m
+                                          else quadprog.solve_qp(P, -q))
+            want = (z, lag[meq:])
+        except ValueError as exc:
+            assert "inconsistent" in str(exc)
+            want = None
+        if want is None:
+            with pytest.raises(_Infeasible):
+                _qp(P, q, C, b, meq)
+            code, _x, _lag = kernel.solve(fn, P, -q, C, b, meq)
+            assert code == kernel.INCONSISTENT
+        else:
+            got = _qp(P, q, C, b, meq)
+            assert got[0].tobytes() == want[0].tobytes() and got[1].tobytes() == want[1].tobytes()
+    with pytest.raises(SolverError, match="not positive definite"):
+        _qp(-np.eye(3), np.ones(3), np.ones((1, 3)), np.zeros(1), 0)
+
+
+def test_quadprog_versions_not_verified_use_the_wrapper(monkeypatch) -> None:
+    """Any quadprog other than a verified version is called through solve_qp (its routine's C
+    signature is only known for those): routine() is None, and the answers are the same."""
+    import importlib.metadata
+
+    from baselines.lexls import _quadprog_kernel as kernel
+    from baselines.lexls import sequential_
+
+    kernel.routine.cache_clear()
+    with monkeypatch.context() as patch:
+        patch.setattr(importlib.metadata, "version", lambda name: "0.1.11")
+        try:
+            assert kernel.routine() is None
+        finally:
+            kernel.routine.cache_clear()
+    assert kernel.routine() is not None
+    P, q = 2.0 * np.eye(2), -np.ones(2)
+    C, b = np.array([[1.0, 1.0]]), np.array([3.0])
+    compiled = sequential_._qp(P, q, C, b, 0)
+    monkeypatch.setattr(sequential_, "_KERNEL", [None, None])
+    wrapped = sequential_._qp(P, q, C, b, 0)
+    assert compiled[0].tobytes() == wrapped[0].tobytes() and compiled[1].tobytes() == wrapped[1].tobytes()
