@@ -186,3 +186,31 @@ def test_perceived_zones_equal_the_validating_constructor() -> None:
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes() and not a.flags.writeable
     with pytest.raises(ConfigError, match="person_radius"):
         perceive_people(pos, vel, float("nan"), 1.5, (0.0, 0.0), config, np.random.default_rng(0))
+
+
+def test_perceive_people_reads_float_arrays_without_a_copy_and_still_checks_them() -> None:
+    """The world's own float64 arrays are read as they are (no copy): the zones are new arrays,
+    unchanged when the inputs change afterwards, and the same zones as from lists; non-finite
+    values and wrong shapes are still named."""
+    from ttd_gym.perception import perceive_people
+
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(-3, 3, (12, 2))
+    vel = rng.uniform(-1, 1, (12, 2))
+    config = PerceptionConfig(position_error=0.15, velocity_error=0.05)
+    zones = perceive_people(pos, vel, 0.3, 0.0, np.zeros(2), config, np.random.default_rng(1))
+    from_lists = perceive_people(pos.tolist(), vel.tolist(), 0.3, 0.0, [0.0, 0.0], config,
+                                 np.random.default_rng(1))
+    assert zones.centres.tobytes() == from_lists.centres.tobytes()
+    assert zones.velocities.tobytes() == from_lists.velocities.tobytes()
+    before = zones.centres.copy()
+    pos += 10.0
+    assert zones.centres.tobytes() == before.tobytes()
+    bad = pos.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ConfigError, match="perceive positions must contain only finite values"):
+        perceive_people(bad, vel, 0.3, 0.0, np.zeros(2), config, np.random.default_rng(1))
+    with pytest.raises(ConfigError, match=r"perceive velocities must have shape \(12, 2\)"):
+        perceive_people(pos, vel[:5], 0.3, 0.0, np.zeros(2), config, np.random.default_rng(1))
+    with pytest.raises(ConfigError, match=r"perceive com_position must have shape \(2,\)"):
+        perceive_people(pos, vel, 0.3, 0.0, np.zeros(3), config, np.random.default_rng(1))

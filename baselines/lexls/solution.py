@@ -6,6 +6,7 @@ that two backends can be compared on what they actually return.
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -82,10 +83,9 @@ def make_solution(problem: LexProblem, x: NDArray[np.float64], *, status: str, i
     sq = (weights * v) ** 2
     stops = bp.tolist()
     starts = [0, *stops[:-1]]
-    pairs = tuple(zip(starts, stops, strict=True))
-    viols = tuple(v[a:b] for a, b in pairs)
-    if all(a < b for a, b in pairs):
+    viols = tuple([v[a:b] for a, b in zip(starts, stops)])
+    if all(map(operator.lt, starts, stops)):
         norms = np.add.reduceat(sq, starts)
     else:  # a level without rows: reduceat would give it the next row's value
-        norms = np.array([float(np.add.reduce(sq[a:b], None)) for a, b in pairs])
+        norms = np.array([float(np.add.reduce(sq[a:b], None)) for a, b in zip(starts, stops)])
     return LexSolution(x, viols, norms, status, int(iterations), float(solve_time), backend, extras)
