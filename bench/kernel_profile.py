@@ -56,22 +56,34 @@ def instrument(source: str) -> str:
     accepted, 21: pivoted QR, 22/23: its rows/columns summed, 24/25: ns in each path)."""
     s = source.replace("cache=True", "cache=False")
 
-    def sub(old: str, new: str) -> None:
+    def sub(old: str, new: str, *older: tuple[str, str]) -> None:
+        """Replace the anchor ``old`` by ``new`` (or, in an older kernel, one of the ``older``
+        pairs: a ``--reference`` checkout may predate the anchor's current form)."""
         nonlocal s
-        if s.count(old) != 1:
-            raise SystemExit(f"kernel_profile: anchor not found once in {KERNEL}: {old!r}")
-        s = s.replace(old, new)
+        for o, n in ((old, new), *older):
+            if s.count(o) == 1:
+                s = s.replace(o, n)
+                return
+        raise SystemExit(f"kernel_profile: anchor not found once in {KERNEL}: {old!r}")
 
     sub("from numpy.typing import NDArray\n", "from numpy.typing import NDArray\n" + _CLOCK)
-    sub("                gram_tol: float) -> Array:", "                gram_tol: float, prof) -> Array:")
+    sub("                gram_tol: float, known_singular: bool) -> tuple:",
+        "                gram_tol: float, known_singular: bool, prof) -> tuple:",
+        ("                gram_tol: float) -> Array:", "                gram_tol: float, prof) -> Array:"))
     sub("    rows, q = B.shape\n    u = np.zeros(0)\n",
         "    rows, q = B.shape\n    u = np.zeros(0)\n    buf = np.zeros(2, np.int64)\n    t_ = now(buf)\n")
-    sub("        if f_u <= f_0:\n            return u\n",
+    sub("        if f_u <= f_0:\n            return u, singular\n",
         "        if f_u <= f_0:\n            prof[20] += 1\n            prof[24] += now(buf) - t_\n"
-        "            return u\n    prof[24] += now(buf) - t_\n    t_ = now(buf)\n")
-    sub("    return _qrcp_solve(B, r, rcond * mnorm)",
+        "            return u, singular\n    prof[24] += now(buf) - t_\n    t_ = now(buf)\n",
+        ("        if f_u <= f_0:\n            return u\n",
+         "        if f_u <= f_0:\n            prof[20] += 1\n            prof[24] += now(buf) - t_\n"
+         "            return u\n    prof[24] += now(buf) - t_\n    t_ = now(buf)\n"))
+    sub("    return _qrcp_solve(B, r, rcond * mnorm), singular",
         "    prof[21] += 1\n    prof[22] += B.shape[0]\n    prof[23] += B.shape[1]\n"
-        "    uu = _qrcp_solve(B, r, rcond * mnorm)\n    prof[25] += now(buf) - t_\n    return uu")
+        "    uu = _qrcp_solve(B, r, rcond * mnorm)\n    prof[25] += now(buf) - t_\n    return uu, singular",
+        ("    return _qrcp_solve(B, r, rcond * mnorm)",
+         "    prof[21] += 1\n    prof[22] += B.shape[0]\n    prof[23] += B.shape[1]\n"
+         "    uu = _qrcp_solve(B, r, rcond * mnorm)\n    prof[25] += now(buf) - t_\n    return uu"))
     sub("          max_iter: int, gram_tol: float) -> tuple:",
         "          max_iter: int, gram_tol: float, prof) -> tuple:\n    buf = np.zeros(2, np.int64)\n"
         "    t_ = 0.0")
@@ -83,7 +95,9 @@ def instrument(source: str) -> str:
     sub("                if Z.shape[1] > 0:\n",
         "                prof[1] += now(buf) - t_; t_ = now(buf)\n"
         "                if Z.shape[1] > 0:\n")
-    sub("Z.T @ x, rcond, np.sqrt(mn2), gram_tol)", "Z.T @ x, rcond, np.sqrt(mn2), gram_tol, prof)")
+    sub("                                              gram_tol, known)",
+        "                                              gram_tol, known, prof)",
+        ("Z.T @ x, rcond, np.sqrt(mn2), gram_tol)", "Z.T @ x, rcond, np.sqrt(mn2), gram_tol, prof)"))
     sub("                    pred = rr - np.dot(res, res)\n",
         "                    pred = rr - np.dot(res, res)\n                prof[2] += now(buf) - t_\n")
     sub("                pn = np.sqrt(np.dot(p, p))\n                a_hi",
@@ -92,9 +106,12 @@ def instrument(source: str) -> str:
         "                sl = Al @ p\n")
     sub("                k_before = k\n", "                prof[4] += now(buf) - t_; t_ = now(buf)\n"
         "                k_before = k\n")
-    sub("                xn = np.sqrt(np.dot(x, x))\n                if alpha * pn",
+    sub("                xn = np.sqrt(np.dot(x, x))\n                # a step too short",
         "                prof[5] += now(buf) - t_; t_ = now(buf)\n"
-        "                xn = np.sqrt(np.dot(x, x))\n                if alpha * pn")
+        "                xn = np.sqrt(np.dot(x, x))\n                # a step too short",
+        ("                xn = np.sqrt(np.dot(x, x))\n                if alpha * pn",
+         "                prof[5] += now(buf) - t_; t_ = now(buf)\n"
+         "                xn = np.sqrt(np.dot(x, x))\n                if alpha * pn"))
     sub("                if not stalled:\n", "                prof[6] += now(buf) - t_; t_ = now(buf)\n"
         "                if not stalled:\n")
     sub("                    continue\n            # stationary on W",
