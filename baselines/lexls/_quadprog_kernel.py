@@ -193,5 +193,10 @@ def warm_up() -> float:
     a = np.ones(2)
     solve(fn, P, a, np.array([[1.0, 1.0]]), np.array([3.0]), 0)
     solve(fn, P, a, np.zeros((0, 2)), np.zeros(0), 0)
-    merged_qp(fn, P, a, np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([0.0, -np.inf]), np.array([0.0, 1.0]))
+    # the rows as the MPC passes them: read-only views of its problem's stack (numba compiles,
+    # and caches, one version per array type)
+    rows = [np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([0.0, -np.inf]), np.array([0.0, 1.0])]
+    for arr in rows:
+        arr.setflags(write=False)
+    merged_qp(fn, P, a, *rows)
     return time.perf_counter() - t
