@@ -559,29 +559,3 @@ def test_quadprog_versions_not_verified_use_the_wrapper(monkeypatch) -> None:
     wrapped = sequential_._qp(P, q, C, b, 0)
     assert compiled[0].tobytes() == wrapped[0].tobytes() and compiled[1].tobytes() == wrapped[1].tobytes()
 
-
-def test_model_step_skips_only_a_cholesky_that_fails() -> None:
-    """The kernel's model step reports a B B^T that fails the Cholesky pivot test; rows added to
-    such a B (a superset, fewer than the columns) fail it too, and the step the kernel then takes
-    without trying the Cholesky (known_singular) is the one trying it gives, bit for bit; a full
-    row rank B passes it."""
-    from baselines.lexls import _activeset_kernel as kern
-
-    rng = np.random.default_rng(3)
-    n = 12
-    for trial in range(20):
-        base = rng.normal(size=(4, n))
-        dependent = rng.normal(size=(3, 4)) @ base  # 7 rows of rank 4
-        B = np.ascontiguousarray(rng.permutation(np.vstack([base, dependent])))
-        r = rng.normal(size=B.shape[0])
-        u, singular = kern._model_step(B, r, 0.0, np.zeros(n), 1e-12, np.linalg.norm(B), 1e-8, False)
-        assert singular
-        more = np.ascontiguousarray(np.vstack([B, rng.normal(size=(2, n))]))  # still < n rows
-        r2 = np.concatenate([r, rng.normal(size=2)])
-        tried = kern._model_step(more, r2, 0.0, np.zeros(n), 1e-12, np.linalg.norm(more), 1e-8, False)
-        skipped = kern._model_step(more, r2, 0.0, np.zeros(n), 1e-12, np.linalg.norm(more), 1e-8, True)
-        assert tried[1] and skipped[1]
-        assert tried[0].tobytes() == skipped[0].tobytes()
-        full = np.ascontiguousarray(rng.normal(size=(6, n)))
-        assert not kern._model_step(full, rng.normal(size=6), 0.0, np.zeros(n), 1e-12,
-                                    np.linalg.norm(full), 1e-8, False)[1]

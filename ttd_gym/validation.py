@@ -116,6 +116,12 @@ def check_choice(name: str, value: Any, choices: Iterable[str]) -> str:
     raise ConfigError(f"{name} must be one of {choices}, got {value!r}{hint}")
 
 
+def finite_pair(u: np.ndarray) -> bool:
+    """Whether both entries of a real array of shape (2,) are finite (the per-step checks of
+    velocities and footsteps: ``np.isfinite(u).all()`` costs ~2 us on two numbers)."""
+    return math.isfinite(u[0]) and math.isfinite(u[1])
+
+
 def check_array(
     name: str, value: Any, shape: tuple[int | None, ...], *, finite: bool = True
 ) -> np.ndarray:

@@ -359,9 +359,8 @@ def _chol_solve(Lf: Array, b: Array) -> Array:
 
 @njit(cache=True)
 def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm: float,
-                gram_tol: float, known_singular: bool) -> tuple:
-    """A ``u`` minimising ``||B u + r||^2 + sreg2 ||u + zx||^2``, and whether ``B B^T`` failed
-    the Cholesky pivot test (fewer rows than unknowns and ``sreg2 = 0`` only).
+                gram_tol: float) -> Array:
+    """A ``u`` minimising ``||B u + r||^2 + sreg2 ||u + zx||^2``.
 
     By Cholesky of the smaller Gram matrix when it is well conditioned (every pivot above
     ``gram_tol`` of the largest: the squared conditioning then costs at most ~1e-8 of ``u``, and
@@ -370,12 +369,9 @@ def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm
     model's rows lie in the working rows' span, ``B`` is rounding noise, and a cut relative to
     it would invert that noise). Where ``B`` is rank deficient this is a basic minimiser, not
     the minimum-norm one; with the last level's minimum-norm term (``sreg2 > 0``) the minimiser
-    is unique. ``known_singular``: the caller knows that ``B B^T`` fails the pivot test (its
-    rows contain rows whose Gram matrix failed it, :func:`solve`): the Cholesky is skipped and
-    the pivoted QR solves, which is what the failed test would have led to."""
+    is unique."""
     rows, q = B.shape
     u = np.zeros(0)
-    singular = False
     # a pivot below the rank cut (squared: the Gram's) would invert directions the pivoted QR
     # cuts: where the model's rows lie nearly in the working rows' span, B is small in absolute
     # terms but well conditioned, and Cholesky alone gave steps 1e11 long (`paper` MPC_TTD)
@@ -386,14 +382,10 @@ def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm
             G[i, i] += sreg2
         if _chol(G, gram_tol, floor):
             u = _chol_solve(G, -(B.T @ r) - sreg2 * zx)
-    elif known_singular:
-        singular = True
     else:  # fewer rows than unknowns: u = B^T y, (B B^T) y = -r (the minimum-norm solution)
         G = B @ B.T
         if _chol(G, gram_tol, floor):
             u = B.T @ _chol_solve(G, -r)
-        else:
-            singular = True
     if u.size == q:
         # the squared conditioning can still spoil a factor whose pivots passed: a step that
         # does not lower the model (u = 0 does not) is rounding, and the QR below decides
@@ -404,7 +396,7 @@ def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm
             f_u += sreg2 * np.dot(u + zx, u + zx)
             f_0 += sreg2 * np.dot(zx, zx)
         if f_u <= f_0:
-            return u, singular
+            return u
     if sreg2 > 0.0:  # the minimum-norm term as rows
         Bs = np.zeros((rows + q, q))
         Bs[:rows] = B
@@ -416,7 +408,7 @@ def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm
             rs[rows + i] = sr * zx[i]
         B = Bs
         r = rs
-    return _qrcp_solve(B, r, rcond * mnorm), singular
+    return _qrcp_solve(B, r, rcond * mnorm)
 
 
 @njit(cache=True)
@@ -609,15 +601,6 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
     zk = 0  # Z is the null space of the first zk working rows
     updates = 0  # removals since Z was last computed from scratch
     zfresh = True  # Z is the complement of the working rows' basis, not updated since
-    zver = 0  # counts the changes of Z (and so of the model's columns)
-    # the level, Z version and model rows (mask over the level's rows) of the last model step
-    # whose B B^T failed the Cholesky pivot test: a model step at the same level and Z whose
-    # rows contain those (B's rows a superset, fewer than its columns) is rank deficient too, so
-    # its Cholesky (which would fail again) is skipped (on `fine` MPC_PS level 0 gains one
-    # violated row per iteration, and the settling tail's collision rows span 4 dimensions)
-    fail_lev = -1
-    fail_zver = -1
-    fail_mask = np.zeros(m, np.bool_)
     for lev in range(L):
         s0 = starts[lev]
         s1 = starts[lev + 1]
@@ -692,26 +675,13 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     Z = _complement(Qr, k, n)
                     zk = k
                     zfresh = True
-                    zver += 1
                 if Z.shape[1] > 0:
                     # no working row (the first level): Z is the identity, and its products are
                     # the operands themselves (the same bits), skipped
                     eye = Z.shape[1] == n and _is_eye(Z)
                     Bm = np.ascontiguousarray(M[:nv])
-                    known = fail_lev == lev and fail_zver == zver and nreg == 0 and nv < Z.shape[1]
-                    if known:
-                        for i in range(mk):
-                            if fail_mask[i] and vst[i] == 0:
-                                known = False
-                                break
-                    u, singular = _model_step(Bm if eye else Bm @ Z, r[:nv], sreg * sreg,
-                                              x.copy() if eye else Z.T @ x, rcond, np.sqrt(mn2),
-                                              gram_tol, known)
-                    if singular:
-                        fail_lev = lev
-                        fail_zver = zver
-                        for i in range(mk):
-                            fail_mask[i] = vst[i] != 0
+                    u = _model_step(Bm if eye else Bm @ Z, r[:nv], sreg * sreg,
+                                    x.copy() if eye else Z.T @ x, rcond, np.sqrt(mn2), gram_tol)
                     p = u if eye else Z @ u
                     res = r + M @ p
                     pred = rr - np.dot(res, res)
@@ -768,7 +738,6 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                     continue
                 if block >= 0 and alpha >= a_hi:
                     k, Z, zk = _add(Qr, Rr, W, k, inW, side, A, block, bside, rank_tol, Z, zk)
-                    zver += 1
                     if k == k_before and not zfresh:
                         # the blocking row is dependent on the working rows, yet the step moves
                         # it: the updated null space has drifted from their basis (nearly
@@ -862,7 +831,6 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             k = _remove(Qr, Rr, W, k, worst)
             if zk == k + 1 and updates < 64:
                 Z = _grow(Z, Qr, k)
-                zver += 1
                 zk = k
                 updates += 1
                 zfresh = False

@@ -19,7 +19,7 @@ from ttd_gym.robot.gait import Gait, Support
 from ttd_gym.robot.lipm import LIPMTrajectory
 from ttd_gym.robot.plan import Plan
 from ttd_gym.robot.plant import RobotState
-from ttd_gym.validation import check_choice, check_nonnegative, check_positive
+from ttd_gym.validation import check_choice, check_nonnegative, check_positive, finite_pair
 from ttd_gym.zones import DangerZones
 
 __all__ = ["CURB_MODES", "MPCController", "RETRY_OPTIONS"]
@@ -296,7 +296,7 @@ class MPCController:
     ) -> ControlStep:
         """Plan from ``state``; return what to apply over the next interval."""
         vref = np.asarray(reference_velocity, dtype=np.float64)
-        if vref.shape != (2,) or not np.all(np.isfinite(vref)):
+        if vref.shape != (2,) or not finite_pair(vref):
             raise ConfigError(f"reference_velocity must be a finite (2,) array, got {reference_velocity!r}")
         started = time.perf_counter()
         problem, index, support, layout = self.build(state, zones, vref)

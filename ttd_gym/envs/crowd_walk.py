@@ -35,7 +35,7 @@ from ttd_gym.geometry import contacts_motion
 from ttd_gym.robot.gait import DOUBLE_SUPPORT, LEFT
 from ttd_gym.robot.plan import Plan
 from ttd_gym.robot.plant import RobotState
-from ttd_gym.validation import check_choice, unknown_key_error
+from ttd_gym.validation import check_choice, finite_pair, unknown_key_error
 from ttd_gym.world import PeopleBurden, World, WorldStep
 from ttd_gym.zones import DangerZones
 
@@ -355,9 +355,11 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         a = _action_array(action)
         if a.shape != (2,):
             raise ConfigError(f"action must have shape (2,), got shape {a.shape}")
-        if not np.isfinite(a).all():
+        if not finite_pair(a):
             raise ConfigError(f"action must be finite, got {a.tolist()!r}")
-        clipped = np.clip(a, -1.0, 1.0)
+        # (np.clip's values: with the bounds +-1 and a finite action, max-then-min selects the
+        # same entries, in half the time)
+        clipped = np.minimum(np.maximum(a, -1.0), 1.0)
         v_ref = self._reference + self.config.max_adjustment * clipped
 
         state = self.world.state

@@ -11,6 +11,7 @@ from ttd_gym.errors import ConfigError, SimulationError
 from ttd_gym.robot.gait import DOUBLE_SUPPORT, LEFT, RIGHT, Gait
 from ttd_gym.robot.lipm import LIPMTrajectory, capture_point, cop
 from ttd_gym.robot.lipm import discretisation as lipm_discretisation
+from ttd_gym.validation import finite_pair
 
 __all__ = ["RobotState", "Plant", "LEFT", "RIGHT", "DOUBLE_SUPPORT"]
 
@@ -129,7 +130,7 @@ class Plant:
         lands and the gait instant does not move.
         """
         u = np.asarray(cop_velocity, dtype=np.float64)
-        if u.shape != (2,) or not np.isfinite(u).all():
+        if u.shape != (2,) or not finite_pair(u):
             raise ConfigError(f"cop_velocity must be a finite array of shape (2,), got {cop_velocity!r}")
         feet = state.feet.copy()
         transfer = advance and self.gait.is_transfer(state.phase)
@@ -139,7 +140,7 @@ class Plant:
                     f"the interval from gait instant {state.phase} lands a footstep: landing is required"
                 )
             landing = np.asarray(landing, dtype=np.float64)
-            if landing.shape != (2,) or not np.isfinite(landing).all():
+            if landing.shape != (2,) or not finite_pair(landing):
                 raise ConfigError(f"landing must be a finite array of shape (2,), got {landing!r}")
             side = self.gait.side(self.gait.foot(state.phase + 1))
             feet[side] = landing
