@@ -559,3 +559,17 @@ def test_quadprog_versions_not_verified_use_the_wrapper(monkeypatch) -> None:
     wrapped = sequential_._qp(P, q, C, b, 0)
     assert compiled[0].tobytes() == wrapped[0].tobytes() and compiled[1].tobytes() == wrapped[1].tobytes()
 
+
+
+def test_compiled_quadprog_call_checks_shapes() -> None:
+    """The compiled call checks its arrays' shapes (the C routine would read past a short one)."""
+    from baselines.lexls import _quadprog_kernel as kernel
+
+    fn = kernel.routine()
+    P, a = np.eye(3), np.ones(3)
+    with pytest.raises(ValueError, match="b \\(m,\\)"):
+        kernel.solve(fn, P, a, np.ones((2, 3)), np.ones(1), 0)
+    with pytest.raises(ValueError, match="meq"):
+        kernel.solve(fn, P, a, np.ones((2, 3)), np.ones(2), 3)
+    with pytest.raises(ValueError, match="P must be"):
+        kernel.merged_qp(fn, np.eye(2), a, np.ones((2, 3)), np.zeros(2), np.ones(2))

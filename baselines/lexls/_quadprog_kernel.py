@@ -1,10 +1,10 @@
 """quadprog's Goldfarb-Idnani routine (``qpgen2_``) called from compiled code, without its wrapper.
 
-``quadprog.solve_qp`` spends ~30 us a call in its Python wrapper (four copies, five
-allocations, memoryviews) before the routine runs: a quarter of the MPC's merged QP (~120 us on
-`fine`). Here numba makes the same copies and calls the same compiled routine of the installed
-quadprog through ctypes, so the answers are those of ``solve_qp`` bit for bit (the same routine
-on the same inputs), ~20-25 us sooner. :func:`merged_qp` also gathers the merged QP's
+``quadprog.solve_qp`` spends ~25-30 us a call in its Python wrapper (four copies, five
+allocations, memoryviews) before the routine runs: a quarter of the MPC's merged QP (~100-120 us
+on `fine`). Here numba makes the same copies and calls the same compiled routine of the installed
+quadprog through its address, so the answers are those of ``solve_qp`` bit for bit (the same
+routine on the same inputs), ~15-18 us a call sooner on the MPC's QPs. :func:`merged_qp` also gathers the merged QP's
 constraint rows (what :func:`baselines.lexls.sequential_.merged_attempt` did with a dozen NumPy
 calls) in the same pass.
 
@@ -63,6 +63,12 @@ def _qpgen2(typingctx, address, G, av, n, sol, lagr, crval, C, bv, q, meq, iact,
                     double *C, double *bv, int q, int meq, int *iact, int *nact, int *iter,
                     double *work, int factorized)
     """
+    floats = (G, av, sol, lagr, crval, C, bv, work)
+    ints = (iact, counts)
+    if not (all(isinstance(t, types.Array) and t.dtype == types.float64 for t in floats)
+            and all(isinstance(t, types.Array) and t.dtype == types.int32 for t in ints)
+            and all(isinstance(t, types.Integer) for t in (address, n, q, meq))):
+        return None  # (a typing error: the routine reads these as double* and int*)
     sig = types.int32(address, G, av, n, sol, lagr, crval, C, bv, q, meq, iact, counts, work)
 
     def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
@@ -123,7 +129,13 @@ def _run(fn: int, P: np.ndarray, a: np.ndarray, Cf: np.ndarray, bv: np.ndarray, 
 @njit(cache=True)
 def solve(fn: int, P: np.ndarray, a: np.ndarray, C: np.ndarray, b: np.ndarray, meq: int) -> tuple:
     """``quadprog.solve_qp(P, a, C.T, b, meq)`` (``C`` (m, n), C-ordered); with no rows
-    ``solve_qp(P, a)`` (whose wrapper adds the row ``0 x >= -1``): ``(code, x, multipliers)``."""
+    ``solve_qp(P, a)`` (whose wrapper adds the row ``0 x >= -1``): ``(code, x, multipliers)``.
+    Shapes are checked here (the routine would read past a short array): ValueError."""
+    n = P.shape[0]
+    if P.shape[1] != n or a.size != n or C.shape[1] != n or b.size != C.shape[0]:
+        raise ValueError("quadprog call: P must be (n, n), a (n,), C (m, n) and b (m,)")
+    if meq < 0 or meq > C.shape[0]:
+        raise ValueError("quadprog call: meq must be in [0, m]")
     if C.shape[0] == 0:
         Cf = np.zeros((1, P.shape[0]))
         bv = np.full(1, -1.0)
@@ -137,8 +149,10 @@ def merged_qp(fn: int, P: np.ndarray, a: np.ndarray, A: np.ndarray, lo: np.ndarr
     """The merged QP of :func:`baselines.lexls.sequential_.merged_attempt`: the rows
     ``lo <= A x <= up`` as ``[equality rows; the other rows' finite lower bounds; their finite
     upper bounds, negated]`` (each group in row order), then ``solve_qp(P, a, C.T, b, meq)``:
-    ``(code, x)``."""
+    ``(code, x)``. Shapes are checked here: ValueError."""
     m, n = A.shape
+    if P.shape[0] != n or P.shape[1] != n or a.size != n or lo.size != m or up.size != m:
+        raise ValueError("merged QP: P must be (n, n), a (n,), A (m, n), lo and up (m,)")
     meq = 0
     nl = 0
     nu = 0
