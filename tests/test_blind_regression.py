@@ -181,6 +181,7 @@ def test_committed_results_fine_rows_of_the_default_solver_are_reproduced(policy
 STRATEGIES = ROOT / "results" / "strategies" / "episodes.csv"
 
 
+@pytest.mark.slow  # 2-4 s a row (the sequential solver): outside the inner-loop subset, in the full suite
 @pytest.mark.skipif(not STRATEGIES.exists(), reason="results/strategies is not in this checkout")
 @pytest.mark.parametrize("policy, scenario", [
     ("mpc_pfs", "z16-p0.300-v0.050-k0003-s084d6c37a4d8656b"),
