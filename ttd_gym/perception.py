@@ -21,7 +21,6 @@ seed see the same errors for the same person at the same instant (a paired compa
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
@@ -86,20 +85,6 @@ def perceive(
                            crowd.velocities, crowd.radius, time, com_position, config, rng)
 
 
-def _checked(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
-    """:func:`~ttd_gym.validation.check_array` without its copy where ``value`` is already a
-    finite float64 array of ``shape`` (the world's own arrays, every step): only read here, never
-    kept (the zones are new arrays computed from them)."""
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.ndim == len(shape):
-        for size, want in zip(value.shape, shape):
-            if want is not None and size != want:
-                break
-        else:
-            if np.isfinite(value).all():
-                return value
-    return check_array(name, value, shape)
-
-
 def perceive_people(
     positions: np.ndarray,
     velocities: np.ndarray,
@@ -118,10 +103,12 @@ def perceive_people(
         raise ConfigError(f"perceive: config must be a PerceptionConfig, got {type(config).__name__}")
     time = check_finite("perceive time", time)
     person_radius = check_finite("perceive person_radius", person_radius)
-    com = _checked("perceive com_position", com_position, (2,))
+    # (read only: the zones are new arrays computed from them, so the world's own arrays are not
+    # copied)
+    com = check_array("perceive com_position", com_position, (2,), copy=False)
     rng = check_generator("perceive rng", rng)
-    true_positions = _checked("perceive positions", positions, (None, 2))
-    velocities = _checked("perceive velocities", velocities, (true_positions.shape[0], 2))
+    true_positions = check_array("perceive positions", positions, (None, 2), copy=False)
+    velocities = check_array("perceive velocities", velocities, (true_positions.shape[0], 2), copy=False)
     z_err, v_err = draw_errors(true_positions.shape[0], config, rng)
     offset = true_positions - com
     distance_sq = np.add.reduce(offset * offset, axis=1)

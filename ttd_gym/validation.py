@@ -123,11 +123,12 @@ def finite_pair(u: np.ndarray) -> bool:
 
 
 def check_array(
-    name: str, value: Any, shape: tuple[int | None, ...], *, finite: bool = True
+    name: str, value: Any, shape: tuple[int | None, ...], *, finite: bool = True, copy: bool = True
 ) -> np.ndarray:
-    """Return ``value`` as a float64 array of the given shape (``None`` = any length)."""
+    """Return ``value`` as a float64 array of the given shape (``None`` = any length); with
+    ``copy=False`` a float64 array is returned as it is (for callers that only read it)."""
     try:
-        array = np.array(value, dtype=np.float64)
+        array = np.array(value, dtype=np.float64) if copy else np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ConfigError(f"{name} must be a numeric array of shape {shape}, got {value!r}") from None
     have = array.shape

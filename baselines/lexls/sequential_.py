@@ -63,15 +63,9 @@ _QUADPROG_ERRORS = {1: "constraints are inconsistent, no solution", 2: "matrix G
 _KERNEL: list[Any] = []  # [the compiled module, the routine's address or None], once found
 
 
-def _quadprog_kernel() -> Any:
-    """:mod:`baselines.lexls._quadprog_kernel` (imported on first use: it imports numba)."""
-    if not _KERNEL:
-        _routine()
-    return _KERNEL[0]
-
-
-def _routine() -> int | None:
-    """quadprog's routine for the compiled calls, or None (then ``solve_qp`` is called)."""
+def _compiled_quadprog() -> tuple[Any, int] | None:
+    """``(baselines.lexls._quadprog_kernel, quadprog's routine address)`` for the compiled calls,
+    or None (then ``solve_qp`` is called); imported on first use (it imports numba)."""
     if not _KERNEL:
         try:
             from . import _quadprog_kernel
@@ -79,21 +73,25 @@ def _routine() -> int | None:
             _KERNEL[:] = [_quadprog_kernel, _quadprog_kernel.routine()]
         except ImportError:  # no numba: the wrapper
             _KERNEL[:] = [None, None]
-    return _KERNEL[1]
+    return None if _KERNEL[1] is None else (_KERNEL[0], _KERNEL[1])
+
+
+def _quadprog_failed(code: int) -> Exception:
+    """The error for the routine's return code ``code`` (not 0), as ``solve_qp`` would raise it."""
+    text = _QUADPROG_ERRORS.get(int(code), f"error code {int(code)}")
+    return _Infeasible(text) if code == 1 else SolverError(f"quadprog failed: {text}")
 
 
 def _qp(P: Array, q: Array, C: Array, b: Array, meq: int) -> tuple[Array, Array]:
     """``min 0.5 z'Pz + q'z`` s.t. ``C z = b`` on the first ``meq`` rows of ``C`` (``[E; G]``) and
     ``C z >= b`` on the others: ``(z, multipliers of the inequality rows)``."""
-    fn = _routine()
-    if fn is not None:  # the same routine without solve_qp's wrapper: the same bits, sooner
-        code, z, lag = _quadprog_kernel().solve(fn, P, -q, C, b, meq)
-        if code == 0:
-            return z, lag[meq:]
-        text = _QUADPROG_ERRORS.get(int(code), f"error code {int(code)}")
-        if code == 1:
-            raise _Infeasible(text)
-        raise SolverError(f"quadprog failed: {text}")
+    compiled = _compiled_quadprog()
+    if compiled is not None:  # the same routine without solve_qp's wrapper: the same bits, sooner
+        kernel, fn = compiled
+        code, z, lag = kernel.solve(fn, P, -q, C, b, meq)
+        if code != 0:
+            raise _quadprog_failed(code)
+        return z, lag[meq:]
     import quadprog  # local: importing the package must not need the solver
 
     try:
@@ -465,15 +463,16 @@ def merged_attempt(problem: LexProblem, reg: float, widen: float) -> Array | Non
         return np.zeros(0) if bool((ax >= lo - slack).all() and (ax <= up + slack).all()) else None
     P = _merged_cost_matrix(lastA, last_w, w2, reg)
     q = -2.0 * lastA.T @ (w2 * last_up)
-    fn = _routine()
-    if fn is not None:
+    compiled = _compiled_quadprog()
+    if compiled is not None:
         # the rows gathered and the routine called in one compiled pass (the same C, b and
         # routine as below, so the same bits)
-        code, y = _quadprog_kernel().merged_qp(fn, P, -q, A, lo, up)
+        kernel, fn = compiled
+        code, y = kernel.merged_qp(fn, P, -q, A, lo, up)
         if code == 1:
             return None
         if code != 0:
-            raise SolverError(f"quadprog failed: {_QUADPROG_ERRORS.get(int(code), f'error code {int(code)}')}")
+            raise _quadprog_failed(code)
         return y + 0.0
     is_eq = lo == up
     ne = ~is_eq
