@@ -244,3 +244,105 @@ def test_remaining_trajectory_keeps_its_standing_tail_per_count() -> None:
         assert _same(got.times, state.time + T * np.arange(K + 1))
         for (m0, count), decay in ctrl._stand_decay.items():
             assert _same(decay, np.array([beta**m for m in range(m0, count)]))
+
+
+@pytest.mark.parametrize("controller,preset,steps", [("mpc_ttd", "fine", 120), ("mpc_ps", "fine", 80),
+                                                     ("mpc_ttd", "paper", 30), ("mpc_ps", "paper", 20)])
+def test_the_stack_in_one_pass_is_the_blocks_stack_bit_for_bit(controller: str, preset: str, steps: int,
+                                                               monkeypatch) -> None:
+    """MPCModel.stacked_problem (the built-in blocks' stack in one compiled pass) against the
+    controller's stack of MPCModel.blocks, step by step, and the maps it leaves for decode()."""
+    from baselines.mpc import model as model_module
+
+    stock = model_module._stock
+    used = 0
+    people_seen = nobody_seen = False
+    for _env, ctrl, state, zones, vref in _steps(controller, preset, steps):
+        model = ctrl.model
+        vref = np.asarray(vref, dtype=np.float64)
+        fast = model.stacked_problem(state, zones, vref, ctrl.predicted_com(state, vref), ctrl._levels)
+        fast_maps = model._last_maps
+        monkeypatch.setattr(model_module, "_stock", lambda m: False)
+        problem, index, support, layout = ctrl.build(state, zones, vref)
+        monkeypatch.setattr(model_module, "_stock", stock)
+        plain_maps = model._last_maps
+        if fast is None:
+            continue
+        used += 1
+        people_seen |= len(zones) > 0
+        nobody_seen |= len(zones) == 0
+        arrays, fast_index, fast_support, fast_layout = fast
+        for got, want in zip(arrays, problem.stacked(), strict=True):
+            assert _same(got, want)
+        assert fast_index == index and fast_support is support and fast_layout is layout
+        assert fast_maps[0] is state and fast_maps[1] == plain_maps[1]
+        for a in (0, 1):
+            for name in ("c", "v", "p"):
+                assert fast_maps[2][a][name][0] is plain_maps[2][a][name][0]
+                assert _same(fast_maps[2][a][name][1], plain_maps[2][a][name][1])
+        # and the controller's own build takes it, with the levels' names
+        built, built_index, _s, _l = ctrl.build(state, zones, vref)
+        assert _same(built.stacked()[0], arrays[0]) and built_index == index
+        assert [lev.name for lev in built.levels] == [lev.name for lev in problem.levels]
+    assert used >= steps // 2  # (not on a pattern's first step, nor in the standing double support)
+    if preset == "fine":
+        assert people_seen
+
+
+def test_the_stack_in_one_pass_stands_aside_where_it_does_not_apply(monkeypatch) -> None:
+    from baselines.mpc import model as model_module
+    from baselines.strategies import mpc_ttd
+
+    _env, ctrl, state, zones, vref = _last(_steps("mpc_ttd", "fine", 40))
+    model = ctrl.model
+    vref = np.asarray(vref, dtype=np.float64)
+    pred = ctrl.predicted_com(state, vref)
+    assert model.stacked_problem(state, zones, vref, pred, ctrl._levels) is not None
+    # a block it does not build (the curb), a predicted CoM without its tail, a replaced method
+    assert model.stacked_problem(state, zones, vref, pred, (("walking", "stop"), ("curb@1",), ("objectives",))) is None
+    assert model.stacked_problem(state, zones, vref, pred[: model.horizon + 1], ctrl._levels) is None
+    monkeypatch.setattr(model, "collision_rows", lambda terms: None)
+    assert model.stacked_problem(state, zones, vref, pred, ctrl._levels) is None
+    monkeypatch.undo()
+    monkeypatch.setattr(model_module.MPCModel, "block_stop", lambda self, terms: None)
+    assert model.stacked_problem(state, zones, vref, pred, ctrl._levels) is None
+    monkeypatch.undo()
+    # the standing double support (the walking block's hull): the first steps of an episode
+    fresh = mpc_ttd()
+    start = fresh.model.support(fresh_state := _first_state())
+    assert (start.foot[1:] == DOUBLE_SUPPORT).any()
+    fresh.build(fresh_state, zones, vref)  # fills the pattern's cache entry
+    assert fresh.model.stacked_problem(fresh_state, zones, vref, fresh.predicted_com(fresh_state, vref),
+                                       fresh._levels) is None
+
+
+def test_a_non_finite_state_is_still_named_by_the_validating_path() -> None:
+    from baselines.lexls import ProblemError
+    from ttd_gym.robot.plant import RobotState
+
+    _env, ctrl, state, zones, vref = _last(_steps("mpc_ttd", "fine", 30))
+    vref = np.asarray(vref, dtype=np.float64)
+    assert ctrl.model.stacked_problem(state, zones, vref, ctrl.predicted_com(state, vref), ctrl._levels) is not None
+    com = state.com.copy()
+    com[1, 0] = np.nan
+    bad = RobotState(time=state.time, com=com, feet=state.feet, phase=state.phase)
+    pred = ctrl.predicted_com(state, vref)
+    assert ctrl.model.stacked_problem(bad, zones, vref, pred, ctrl._levels) is None
+    with pytest.raises(ProblemError, match="walking"):
+        ctrl.build(bad, zones, vref)
+
+
+def _last(steps):
+    """The last of an iterator's items."""
+    item = None
+    for item in steps:  # noqa: B007
+        pass
+    return item
+
+
+def _first_state():
+    from ttd_gym.config import RobotConfig
+    from ttd_gym.config import preset as preset_of
+    from ttd_gym.robot.plant import Plant
+
+    return Plant(RobotConfig(), preset_of("fine")).initial_state()

@@ -14,6 +14,52 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 
+@njit(cache=True, inline="always")
+def _instant(i: int, N: int, now: float, ahead: Array, tail_ahead: Array, t_N: float, t0: float,
+             ccx: Array, ccy: Array, pcx: float, pcy: float, decay: Array) -> tuple:
+    """Collision instant ``i`` (``0..N-1`` the horizon's ``1..N``, then the settling tail): the
+    CoM map's constants there and the time since the zones' instant ``t0``."""
+    if i < N:
+        t = now + ahead[i]
+        kx = ccx[i + 1]
+        ky = ccy[i + 1]
+    else:
+        f = decay[i - N]
+        t = t_N + tail_ahead[i - N]
+        kx = f * ccx[N] + (1.0 - f) * pcx
+        ky = f * ccy[N] + (1.0 - f) * pcy
+    return kx, ky, t - t0
+
+
+@njit(cache=True, inline="always")
+def _row(p: int, dt: float, centres0: Array, velocities: Array, radii0: Array, growth: Array,
+         radius: float, margin: float, px: float, py: float, com: Array, kx: float,
+         ky: float) -> tuple:
+    """Person ``p``'s collision row at an instant ``dt`` after the zones' instant: its unit normal
+    from the zone's centre to the predicted CoM ``(px, py)`` (to the CoM now ``com`` where they
+    are within 1e-9, else -x) and its lower bound given the CoM map's constants ``kx``/``ky``."""
+    cx = centres0[p, 0] + velocities[p, 0] * dt
+    cy = centres0[p, 1] + velocities[p, 1] * dt
+    sigma = (radius + (radii0[p] + growth[p] * dt)) + margin
+    nx = px - cx
+    ny = py - cy
+    dist = np.sqrt(nx * nx + ny * ny)
+    if dist < 1e-9:
+        fx = com[0] - cx
+        fy = com[1] - cy
+        fdist = np.sqrt(fx * fx + fy * fy)
+        if fdist > 1e-9:
+            nx = fx / max(fdist, 1e-12)
+            ny = fy / max(fdist, 1e-12)
+        else:
+            nx = -1.0
+            ny = 0.0
+    else:
+        nx = nx / dist
+        ny = ny / dist
+    return nx, ny, ((sigma + (nx * cx + ny * cy)) - nx * kx) - ny * ky
+
+
 @njit(cache=True)
 def collision_rows(now: float, ahead: Array, tail_ahead: Array, t0: float, centres0: Array,
                    velocities: Array, radii0: Array, growth: Array, radius: float, margin: float,
@@ -37,44 +83,137 @@ def collision_rows(now: float, ahead: Array, tail_ahead: Array, t0: float, centr
     L2 = np.empty((K, P))
     t_N = now + ahead[N - 1]
     for i in range(K):
-        if i < N:
-            t = now + ahead[i]
-            kx = ccx[i + 1]
-            ky = ccy[i + 1]
-        else:
-            f = decay[i - N]
-            t = t_N + tail_ahead[i - N]
-            kx = f * ccx[N] + (1.0 - f) * pcx
-            ky = f * ccy[N] + (1.0 - f) * pcy
-        dt = t - t0
-        px = pred[i + 1, 0]
-        py = pred[i + 1, 1]
+        kx, ky, dt = _instant(i, N, now, ahead, tail_ahead, t_N, t0, ccx, ccy, pcx, pcy, decay)
         for p in range(P):
-            cx = centres0[p, 0] + velocities[p, 0] * dt
-            cy = centres0[p, 1] + velocities[p, 1] * dt
-            sigma = (radius + (radii0[p] + growth[p] * dt)) + margin
-            nx = px - cx
-            ny = py - cy
-            dist = np.sqrt(nx * nx + ny * ny)
-            if dist < 1e-9:
-                fx = com[0] - cx
-                fy = com[1] - cy
-                fdist = np.sqrt(fx * fx + fy * fy)
-                if fdist > 1e-9:
-                    nx = fx / max(fdist, 1e-12)
-                    ny = fy / max(fdist, 1e-12)
-                else:
-                    nx = -1.0
-                    ny = 0.0
-            else:
-                nx = nx / dist
-                ny = ny / dist
+            nx, ny, low = _row(p, dt, centres0, velocities, radii0, growth, radius, margin,
+                               pred[i + 1, 0], pred[i + 1, 1], com, kx, ky)
             normal[i, p, 0] = nx
             normal[i, p, 1] = ny
-            L2[i, p] = ((sigma + (nx * cx + ny * cy)) - nx * kx) - ny * ky
+            L2[i, p] = low
             for q in range(n):
                 A3[i, p, q] = nx * mx[i, q] + ny * my[i, q]
     return normal, A3, L2
+
+
+@njit(cache=True)
+def assemble(now: float, ahead: Array, tail_ahead: Array, t0: float, centres0: Array,
+             velocities: Array, radii0: Array, growth: Array, radius: float, margin: float,
+             pred: Array, com: Array, known: Array, current: NDArray[np.bool_], mx: Array, my: Array,
+             decay: Array, coefs: Array, omega: float, omega2: float, stop0: float, halves: Array,
+             step_lo: Array, step_up: Array, vx: float, vy: float, template_A: Array, template_w: Array,
+             starts: NDArray[np.int64], coll_start: NDArray[np.int64]) -> tuple:
+    """The MPC's whole stacked problem at one instant for the built-in blocks "walking" (outside
+    the standing double support), "stop", "collision@k", "settle" and "objectives"
+    (:meth:`baselines.mpc.model.MPCModel.stacked_problem`): the same operations, in the same
+    order, as the blocks' numpy code and the controller's stacking, so the same bits.
+
+    ``template_A``/``template_w`` are the stack's rows and weights with the rows that depend on
+    the gait pattern or the layout only already in place (the collision rows are written here);
+    ``starts`` the first rows of "walking", "stop" and "objectives" (-1 where absent),
+    ``coll_start`` (N+J,) the row of each collision instant's first person (-1: not in the
+    hierarchy). ``coefs`` (6, N+1): the CoM maps' coefficients of ``p_0`` and ``e_0`` (c, v, p)
+    and a zero row; ``halves`` the CoP and CoM box half sizes (x, y, x, y); ``known`` the known
+    foot's centre, ``current`` (N,) the instants on it, ``vx``/``vy`` the reference velocity. Returns ``(A, lower, upper, weights,
+    consts (3, 2, N+1), ok)``: ``consts`` the maps' constants (c, v, p per axis), ``ok`` False
+    where a row is not finite or a bound pair is inconsistent (the caller then builds the
+    problem by the validating path, which names the row)."""
+    N = ahead.size
+    J = tail_ahead.size
+    P = centres0.shape[0]
+    n = template_A.shape[1]
+    m = template_A.shape[0]
+    A = template_A.copy()
+    w = template_w.copy()
+    lower = np.empty(m)
+    upper = np.empty(m)
+    consts = np.empty((3, 2, N + 1))
+    # the CoM maps' constants (MPCModel._com_maps_both)
+    for a in range(2):
+        p0 = com[0, a] - com[2, a] / omega2
+        eta0 = com[0, a] - com[1, a] / omega
+        e0 = eta0 - p0
+        for k in range(N + 1):
+            consts[0, a, k] = coefs[0, k] * p0 + coefs[3, k] * e0
+            consts[1, a, k] = coefs[1, k] * p0 + coefs[4, k] * e0
+            consts[2, a, k] = coefs[2, k] * p0 + coefs[5, k]
+    c = consts[0]
+    v = consts[1]
+    pc = consts[2]
+    # "walking" (MPCModel.block_walking, both axes at once): (2) and (3) per axis, then (4)
+    r = starts[0]
+    if r >= 0:
+        for a in range(2):
+            for k in range(N):
+                f = known[a] if current[k] else 0.0
+                dp = f - pc[a, k + 1]
+                lower[r + k] = dp - halves[a]
+                upper[r + k] = dp + halves[a]
+            r += N
+            for k in range(N):
+                f = known[a] if current[k] else 0.0
+                dc = f - c[a, k + 1]
+                lower[r + k] = dc - halves[2 + a]
+                upper[r + k] = dc + halves[2 + a]
+            r += N
+        for j in range(step_lo.size):
+            off = known[j] if j < 2 else 0.0
+            lower[r + j] = step_lo[j] + off
+            upper[r + j] = step_up[j] + off
+    # "stop" (MPCModel.block_stop)
+    r = starts[1]
+    if r >= 0:
+        for a in range(2):
+            p0 = com[0, a] - com[2, a] / omega2
+            xi0 = com[0, a] + com[1, a] / omega
+            b = (xi0 - p0) - stop0 * p0
+            lower[r + a] = b
+            upper[r + a] = b
+    # "objectives" (MPCModel.block_objectives): O_s per axis, then O_r per axis
+    r = starts[2]
+    if r >= 0:
+        for a in range(2):
+            for k in range(N):
+                b = (vx if a == 0 else vy) - v[a, k + 1]
+                lower[r + a * N + k] = b
+                upper[r + a * N + k] = b
+        r += 2 * N
+        for a in range(2):
+            for k in range(N):
+                f = known[a] if current[k] else 0.0
+                b = f - pc[a, k + 1]
+                lower[r + a * N + k] = b
+                upper[r + a * N + k] = b
+    # "collision@k" and "settle" (MPCModel.collision_rows)
+    if P > 0:
+        t_N = now + ahead[N - 1]
+        ccx = c[0]
+        ccy = c[1]
+        pcx = pc[0, N]
+        pcy = pc[1, N]
+        for i in range(N + J):
+            r = coll_start[i]
+            if r < 0:
+                continue
+            kx, ky, dt = _instant(i, N, now, ahead, tail_ahead, t_N, t0, ccx, ccy, pcx, pcy, decay)
+            for p in range(P):
+                nx, ny, low = _row(p, dt, centres0, velocities, radii0, growth, radius, margin,
+                                   pred[i + 1, 0], pred[i + 1, 1], com[0], kx, ky)
+                lower[r + p] = low
+                upper[r + p] = np.inf
+                for q in range(n):
+                    A[r + p, q] = nx * mx[i, q] + ny * my[i, q]
+    # what the controller's stack is trusted on: finite rows, lower <= upper, no lower bound
+    # +inf, no upper bound -inf (False at any NaN)
+    ok = True
+    for i in range(m):
+        lo = lower[i]
+        up = upper[i]
+        if not (lo <= up and lo < np.inf and up > -np.inf):
+            ok = False
+        for q in range(n):
+            if not np.isfinite(A[i, q]):
+                ok = False
+    return A, lower, upper, w, consts, ok
 
 
 def warm_up() -> float:
@@ -93,4 +232,13 @@ def warm_up() -> float:
                    frozen(np.zeros((1, 2))), frozen(np.ones(1)), frozen(np.zeros(1)), 0.3, 0.01,
                    np.ones((3, 2)), frozen(np.zeros(2)), frozen(np.zeros((2, 3))),
                    frozen(np.zeros((2, 3))), np.zeros(2), np.zeros(2), 0.0, 0.0, np.ones(1))
+    # and MPCModel.stacked_problem's call of assemble (the plan's and the model's constant arrays
+    # are read-only, the predicted CoM and the instants' offsets writable)
+    assemble(0.0, np.ones(1), np.ones(1), 0.0, frozen(np.zeros((1, 2))), frozen(np.zeros((1, 2))),
+             frozen(np.ones(1)), frozen(np.zeros(1)), 0.3, 0.01, np.ones((3, 2)), frozen(np.zeros((3, 2))),
+             frozen(np.zeros(2)), frozen(np.ones(1, np.bool_)), frozen(np.zeros((2, 2))),
+             frozen(np.zeros((2, 2))), np.ones(1), frozen(np.ones((6, 2))), 3.0, 9.0, 0.5,
+             frozen(np.ones(4)), frozen(np.zeros(2)), frozen(np.ones(2)), 0.5, 0.0,
+             frozen(np.zeros((9, 2))), frozen(np.ones(9)), frozen(np.array([0, 6, 7], np.int64)),
+             frozen(np.array([8, -1], np.int64)))
     return time.perf_counter() - t

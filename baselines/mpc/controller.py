@@ -161,6 +161,8 @@ class MPCController:
         self._prev_at: tuple[Support, Any] | None = None
         # whether the last answer was the merged QP's (every level but the last met)
         self._prev_merged = True
+        # the level names of the stacked fast path's problems, per break-point array of its plans
+        self._stack_names: dict[int, tuple[np.ndarray, tuple[str, ...]]] = {}
 
     @property
     def model(self) -> MPCModel:
@@ -205,9 +207,20 @@ class MPCController:
         self, state: RobotState, zones: DangerZones, reference_velocity: np.ndarray
     ) -> tuple[LexProblem, list[int], Support, Any]:
         """The lexicographic problem at this instant, the hierarchy level of each problem level."""
+        predicted = self.predicted_com(state, reference_velocity)
+        # the built-in blocks of MPC_PS and MPC_TTD: the whole stack in one compiled pass, the
+        # same arrays bit for bit (MPCModel.stacked_problem; None where it does not apply)
+        stacked = self.model.stacked_problem(state, zones, reference_velocity, predicted, self._levels)
+        if stacked is not None:
+            arrays, index, support, layout = stacked
+            names = self._stack_names.get(id(arrays[4]))
+            if names is None or names[0] is not arrays[4]:
+                if len(self._stack_names) >= 256:
+                    self._stack_names.clear()
+                names = self._stack_names[id(arrays[4])] = (arrays[4], tuple([self.level_names[i] for i in index]))
+            return LexProblem.trusted_stack(arrays, names[1]), index, support, layout
         blocks, support, layout = self.model.blocks(
-            state, zones, reference_velocity, self.predicted_com(state, reference_velocity),
-            names=self._block_names,
+            state, zones, reference_velocity, predicted, names=self._block_names,
         )
         # every level's blocks, in order; stacked once and checked once (not level by level: 18
         # levels of a few rows each made the per-level copies and checks 0.6 ms a step); the

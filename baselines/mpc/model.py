@@ -257,6 +257,7 @@ class MPCModel:
         self._map_matrices: dict[tuple[int, int], dict[str, np.ndarray]] = {}
         self._layouts: dict[int, Layout] = {}  # layout() per footstep count
         self._const_coefs: tuple[np.ndarray, ...] | None = None  # _com_maps_both's coefficients
+        self._stack_consts: tuple[np.ndarray, np.ndarray] | None = None  # _stack_constants()
         self._halves: tuple[np.ndarray, np.ndarray] | None = None  # _half_sizes()
         self._stop_rows: dict[int, np.ndarray] = {}  # block "stop"'s rows per layout.n
         self._pattern_of: dict[int, tuple[Support, dict[str, Any]]] = {}  # _pattern per Support
@@ -411,6 +412,18 @@ class MPCModel:
             self._map_matrices[(layout.n, axis)] = mats
         return mats
 
+    def _const_coefficients(self) -> tuple[np.ndarray, ...]:
+        """The CoM maps' coefficients of ``p_0`` (c, v, p) and of ``e_0`` (c, v) as (1, N+1)
+        rows, and a zero (N+1,) array (computed once)."""
+        cache = self._const_coefs
+        if cache is None:
+            N = self.horizon
+            cache = self._const_coefs = (
+                self.Mc[:, 0][None, :], self.Mv[:, 0][None, :], self._eye[:, 0][None, :],
+                (0.5 * self.e_decay)[None, :], (-0.5 * self.omega * self.e_decay)[None, :],
+                np.zeros(N + 1))
+        return cache
+
     def _com_maps_both(self, state: RobotState, layout: Layout) -> tuple[
             list[dict[str, tuple[np.ndarray, np.ndarray]]], dict[str, np.ndarray]]:
         """``[com_maps(state, layout, 0), com_maps(state, layout, 1)]`` with both axes' constants
@@ -422,14 +435,7 @@ class MPCModel:
         e0 = (eta0 - p0)[:, None]
         p0c = p0[:, None]
         consts = {}
-        cache = self._const_coefs
-        if cache is None:
-            N = self.horizon
-            cache = self._const_coefs = (
-                self.Mc[:, 0][None, :], self.Mv[:, 0][None, :], self._eye[:, 0][None, :],
-                (0.5 * self.e_decay)[None, :], (-0.5 * self.omega * self.e_decay)[None, :],
-                np.zeros(N + 1))
-        mc0, mv0, mp0, ec, ev, zeros = cache
+        mc0, mv0, mp0, ec, ev, zeros = self._const_coefficients()
         consts["c"] = mc0 * p0c + ec * e0
         consts["v"] = mv0 * p0c + ev * e0
         consts["p"] = mp0 * p0c + zeros
@@ -520,6 +526,154 @@ class MPCModel:
             elif built is not None:
                 blocks.update(built)
         return blocks, terms.support, terms.layout
+
+    def stacked_problem(
+        self,
+        state: RobotState,
+        zones: DangerZones,
+        reference_velocity: np.ndarray,
+        predicted_com: np.ndarray,
+        levels: tuple[tuple[str, ...], ...],
+    ) -> tuple[tuple[np.ndarray, ...], list[int], Support, Layout] | None:
+        """The problem of the hierarchy ``levels`` (block names per level) at this instant,
+        stacked as the controller stacks :meth:`blocks` (rows in level order, then block order;
+        the levels without rows left out), in one compiled pass (``_build_kernel.assemble``): the
+        same arrays bit for bit. Returns ``((A, lower, upper, weights, break_points), index,
+        support, layout)``, ``index`` the hierarchy level of each problem level; or None where
+        this path does not apply, and the caller builds the blocks: a block other than the
+        built-in "walking", "stop", "collision@k", "settle" and "objectives", a model whose
+        building methods were replaced, the standing double support in the horizon (the walking
+        block's hull), a gait pattern not yet seen by :meth:`blocks` (whose cache entry this path
+        reads), a ``predicted_com`` without its tail, or a row that is not finite or a bound pair
+        that is inconsistent (the validating path then names it)."""
+        if not _stock(self):
+            return None
+        N, J = self.horizon, self.settle_steps
+        pred = predicted_com
+        vref = reference_velocity
+        if (type(pred) is not np.ndarray or pred.shape != (N + 1 + J, 2) or pred.dtype != np.float64
+                or type(vref) is not np.ndarray or vref.shape != (2,)):
+            return None
+        support = self.support(state)
+        entry = self._pattern(support)
+        P = len(zones)
+        key = (id(levels), P)
+        plans = entry.get("stacked plans")
+        plan = plans.get(key) if plans is not None else None
+        if plan is None or plan[0] is not levels:
+            plan = self._stack_plan(support, entry, levels, P)
+            if plan is None:
+                return None
+            if plans is None:
+                plans = entry["stacked plans"] = {}
+            if len(plans) >= 64:
+                plans.clear()
+            plans[key] = plan
+        _, layout, template_A, template_w, starts, coll_start, bp, index, mx, my, step_lo, step_up, current = plan
+        known = self._known_foot(state, support)
+        coefs, halves = self._stack_constants()
+        omega = float(self.omega)
+        A, lower, upper, weights, consts, ok = _build_kernel().assemble(
+            float(state.time), self._ahead, self._tail_ahead, float(zones.time), zones.centres,
+            zones.velocities, zones.radii, zones.growth, float(self.robot.radius),
+            float(self.collision_margin), pred, state.com, known, current, mx, my, self.settle_decay,
+            coefs, omega, float(self.omega**2), float(self.stop_row[0]), halves, step_lo, step_up,
+            float(vref[0]), float(vref[1]), template_A, template_w, starts, coll_start)
+        if not ok:
+            return None
+        # decode() of this instant's answer reuses the maps (what terms() leaves there)
+        maps = []
+        for a in (0, 1):
+            mats = self._map_mats(layout, a)
+            maps.append({"c": (mats["c"], consts[0, a]), "v": (mats["v"], consts[1, a]),
+                         "p": (mats["p"], consts[2, a])})
+        self._last_maps = (state, layout.n, maps)
+        return (A, lower, upper, weights, bp), list(index), support, layout
+
+    def _stack_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`stacked_problem`'s constants: the CoM maps' coefficients of ``p_0`` and ``e_0``
+        (the rows of :meth:`_com_maps_both`'s cache) and the CoP and CoM box half sizes."""
+        out = self._stack_consts
+        if out is None:
+            mc0, mv0, mp0, ec, ev, zeros = self._const_coefficients()
+            coefs = np.stack([mc0[0], mv0[0], mp0[0], ec[0], ev[0], zeros])
+            hc, hm = self._half_sizes()
+            halves = np.concatenate([hc[:, 0], hm[:, 0]])
+            coefs.setflags(write=False)
+            halves.setflags(write=False)
+            out = self._stack_consts = (coefs, halves)
+        return out
+
+    def _stack_plan(self, support: Support, entry: dict[str, Any], levels: tuple[tuple[str, ...], ...],
+                    P: int) -> tuple | None:
+        """Where each block of ``levels`` sits in :meth:`stacked_problem`'s stack for this gait
+        pattern and ``P`` perceived people, and the rows that depend on nothing else (None where
+        that path does not apply)."""
+        walking = entry.get("walking")
+        objectives = entry.get("objectives")
+        feet = entry.get(("feet", 0))
+        standing = entry.get("walking standing")
+        steps = entry.get("step bounds", False)
+        if walking is None or objectives is None or feet is None or standing is None or steps is False:
+            return None  # the pattern's cache entry is not filled yet (blocks() fills it)
+        if standing[1] or entry.get("feet standing", True):
+            return None
+        layout = self.layout(support)
+        n, N, J = layout.n, self.horizon, self.settle_steps
+        stop_A = self._stop_rows.get(n)
+        if stop_A is None:
+            return None
+        starts = np.full(3, -1, np.int64)
+        coll_start = np.full(N + J, -1, np.int64)
+        index: list[int] = []
+        ends: list[int] = []
+        total = 0
+        for i, names in enumerate(levels):
+            first = total
+            for name in names:
+                base, _, at = name.partition("@")
+                if name == "walking":
+                    starts[0] = total
+                    total += walking.shape[0]
+                elif name == "stop":
+                    starts[1] = total
+                    total += 2
+                elif name == "objectives":
+                    starts[2] = total
+                    total += objectives[0].shape[0]
+                elif base == "collision" and at:
+                    k = int(at)
+                    if not 1 <= k <= N:
+                        return None
+                    if P:
+                        coll_start[k - 1] = total
+                        total += P
+                elif name == "settle":
+                    if P and J:
+                        coll_start[N:] = total + P * np.arange(J)
+                        total += J * P
+                else:
+                    return None
+            if total > first:
+                index.append(i)
+                ends.append(total)
+        if not ends:
+            return None
+        template_A = np.zeros((total, n))
+        template_w = np.ones(total)
+        for start, block_rows in ((starts[0], walking), (starts[1], stop_A), (starts[2], objectives[0])):
+            if start >= 0:
+                template_A[start:start + block_rows.shape[0]] = block_rows
+        if starts[2] >= 0:
+            template_w[starts[2]:starts[2] + objectives[1].size] = objectives[1]
+        mx, my = self._collision_maps(layout) if P else (_EMPTY_2D, _EMPTY_2D)
+        step_lo, step_up = steps if steps is not None else (_EMPTY, _EMPTY)
+        current = feet[2]
+        bp = np.array(ends, dtype=np.int64)
+        for arr in (template_A, template_w, starts, coll_start, bp):
+            arr.setflags(write=False)
+        return (levels, layout, template_A, template_w, starts, coll_start, bp, tuple(index), mx, my,
+                step_lo, step_up, current)
 
     @block("walking")
     def block_walking(self, terms: StepTerms) -> Block:
@@ -721,22 +875,12 @@ class MPCModel:
                               f"= ({N + 1}, 2) of CoM positions, got shape {pred.shape}")
         if pred.shape[0] < N + 1 + J:  # no tail given: the last predicted position
             pred = np.vstack([pred, np.repeat(pred[-1:], N + 1 + J - pred.shape[0], axis=0)])
-        cmx, ccx = maps[0]["c"]
-        cmy, ccy = maps[1]["c"]
-        pmx, pcx = maps[0]["p"]
-        pmy, pcy = maps[1]["p"]
-        # the CoM's affine map (x rows, y rows, x constants, y constants) at each instant; in the
-        # tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T)
+        ccx, ccy = maps[0]["c"][1], maps[1]["c"][1]
+        pcx, pcy = maps[0]["p"][1], maps[1]["p"][1]
+        # the CoM's affine map (x rows, y rows) at each instant (_collision_maps) and its
+        # constants (x, y); in the tail c(t_N + j T) = f c_N + (1 - f) p_N with f = exp(-w j T)
         F = self.settle_decay
-        # the matrices depend only on the layout: built once per layout.n, read-only
-        tail = self._tail_maps.get(terms.layout.n)
-        if tail is None:
-            mx = np.concatenate([cmx[1 : N + 1], F[:, None] * cmx[N] + (1.0 - F)[:, None] * pmx[N]])
-            my = np.concatenate([cmy[1 : N + 1], F[:, None] * cmy[N] + (1.0 - F)[:, None] * pmy[N]])
-            mx.setflags(write=False)
-            my.setflags(write=False)
-            tail = self._tail_maps[terms.layout.n] = (mx, my)
-        mx, my = tail
+        mx, my = self._collision_maps(terms.layout)
         # every instant and person in one compiled pass (_build_kernel.collision_rows): the
         # zones at each instant (DangerZones.at), the unit normal from the centre to the
         # predicted CoM (to the CoM now where they coincide, else -x), the row
@@ -748,6 +892,22 @@ class MPCModel:
             float(pcy[N]), F)
         terms.collision = CollisionRows(A=A3, lower=L2, normal=normal, predicted=pred)
         return terms.collision
+
+    def _collision_maps(self, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+        """The CoM's map (x rows, y rows) at the collision instants ``1..N`` then the settling
+        tail, where ``c(t_N + j T) = f c_N + (1 - f) p_N`` with ``f = exp(-w j T)``; they depend
+        only on the layout: built once per ``layout.n``, read-only."""
+        tail = self._tail_maps.get(layout.n)
+        if tail is None:
+            N, F = self.horizon, self.settle_decay
+            mats_x, mats_y = self._map_mats(layout, 0), self._map_mats(layout, 1)
+            cmx, pmx, cmy, pmy = mats_x["c"], mats_x["p"], mats_y["c"], mats_y["p"]
+            mx = np.concatenate([cmx[1 : N + 1], F[:, None] * cmx[N] + (1.0 - F)[:, None] * pmx[N]])
+            my = np.concatenate([cmy[1 : N + 1], F[:, None] * cmy[N] + (1.0 - F)[:, None] * pmy[N]])
+            mx.setflags(write=False)
+            my.setflags(write=False)
+            tail = self._tail_maps[layout.n] = (mx, my)
+        return tail
 
     @block("collision", per_instant=True)
     def block_collision(self, terms: StepTerms) -> dict[str, Block]:
@@ -956,6 +1116,33 @@ class MPCModel:
             footsteps=footsteps,
             omega=self.omega,
         )
+
+
+#: What :meth:`MPCModel.stacked_problem` computes in one pass instead of calling: the methods it
+#: stands for and the built-in blocks' builders. Where a subclass or a patch replaced any of them,
+#: the controller builds the blocks.
+_STOCK_METHODS = {name: MPCModel.__dict__[name] for name in (
+    "blocks", "terms", "support", "layout", "collision_rows", "_com_maps_both", "_feet_both",
+    "_collision_maps", "_known_foot", "_map_mats", "_pattern", "block_walking", "block_stop",
+    "block_collision", "block_settle", "block_objectives")}
+_STOCK_BLOCKS = {name: _BLOCK_METHODS[name] for name in ("walking", "stop", "collision", "settle", "objectives")}
+_EMPTY = np.zeros(0)
+_EMPTY.setflags(write=False)
+_EMPTY_2D = np.zeros((0, 0))
+_EMPTY_2D.setflags(write=False)
+
+
+def _stock(model: MPCModel) -> bool:
+    """Whether ``model`` builds its blocks with :class:`MPCModel`'s own methods and builders."""
+    cls = type(model)
+    own = model.__dict__
+    for name, fn in _STOCK_METHODS.items():
+        if getattr(cls, name) is not fn or name in own:
+            return False
+    for name, fn in _STOCK_BLOCKS.items():
+        if _BLOCK_METHODS.get(name) is not fn:
+            return False
+    return True
 
 
 def _hull_of_boxes(feet: np.ndarray, half: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
