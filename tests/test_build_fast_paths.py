@@ -346,3 +346,32 @@ def _first_state():
     from ttd_gym.robot.plant import Plant
 
     return Plant(RobotConfig(), preset_of("fine")).initial_state()
+
+
+@pytest.mark.parametrize("preset_name", ["fine", "paper"])
+def test_the_compiled_shift_is_the_python_one_bit_for_bit(preset_name: str) -> None:
+    """MPCModel.shift of a solution's read-only x (the compiled copy) against the same x writable
+    (the Python code), for every gait instant and every distance that follows, random answers."""
+    from baselines.mpc.model import MPCModel
+    from ttd_gym.config import RobotConfig
+    from ttd_gym.config import preset as preset_of
+
+    model = MPCModel(RobotConfig(), preset_of(preset_name))
+    N = model.horizon
+    rng = np.random.default_rng(7)
+    compared = 0
+    for g in range(-2, 3 * N):
+        for d in range(0, N + 1):
+            old_s, new_s = model.gait.support(max(g, 0), N), model.gait.support(max(g, 0) + d, N)
+            old_l, new_l = model.layout(old_s), model.layout(new_s)
+            x = rng.normal(size=old_l.n) * 10.0 ** rng.integers(-3, 3)
+            frozen = x.copy()
+            frozen.setflags(write=False)
+            plain = model.shift(x, old_s, old_l, new_s, new_l)
+            fast = model.shift(frozen, old_s, old_l, new_s, new_l)
+            if plain is None:
+                assert fast is None
+                continue
+            assert _same(fast, plain), (g, d)
+            compared += 1
+    assert compared > 2 * N

@@ -216,6 +216,45 @@ def assemble(now: float, ahead: Array, tail_ahead: Array, t0: float, centres0: A
     return A, lower, upper, w, consts, ok
 
 
+@njit(cache=True)
+def shift(x: Array, N: int, m_old: int, m_new: int, old_first: int, new_future: NDArray[np.int64],
+          new_foot: NDArray[np.int64], old_last: int, d: int) -> Array:
+    """:meth:`baselines.mpc.model.MPCModel.shift` once its instants are known to follow (``d``
+    intervals on, ``0 <= d < N``): the same copies and the same one product and sum for a
+    footstep beyond the old horizon, so the same bits. ``m_old``/``m_new`` the footstep counts,
+    ``old_first`` the old first future footstep's index, ``new_future`` the new ones, ``new_foot``
+    (N+1,) the new instants' footsteps, ``old_last`` the old horizon's last footstep."""
+    out = np.empty(2 * N + 2 * m_new)
+    for a in range(2):
+        ob = 2 * N + a * m_old
+        nb = 2 * N + a * m_new
+        if m_old == 0:  # no footstep planned before: where the old CoP plan ends
+            val = x[a * N + N - 1]
+            for j in range(m_new):
+                out[nb + j] = val
+            continue
+        last = x[ob + m_old - 1]
+        stride = x[ob + m_old - 1] - x[ob + m_old - 2] if m_old >= 2 else 0.0
+        for j in range(m_new):
+            k = new_future[j] - old_first
+            if k < m_old:
+                out[nb + j] = x[ob + max(k, 0)]
+            else:
+                out[nb + j] = last + stride * (k - m_old + 1)
+    for a in range(2):
+        base = a * N
+        for t in range(N - d):
+            out[base + t] = x[base + d + t]
+        for t in range(d):
+            j = new_foot[N - d + 1 + t]
+            fresh = m_new > 0 and j != old_last and j >= new_future[0]
+            if fresh:
+                out[base + N - d + t] = out[2 * N + a * m_new + (j - new_future[0])]
+            else:
+                out[base + N - d + t] = x[base + N - 1]
+    return out
+
+
 def warm_up() -> float:
     """Compile (or load from numba's cache) this module's functions; returns the seconds it took
     (a parent process calls it before starting workers, :func:`baselines.warm_up`)."""
@@ -241,4 +280,7 @@ def warm_up() -> float:
              frozen(np.ones(4)), frozen(np.zeros(2)), frozen(np.ones(2)), 0.5, 0.0,
              frozen(np.zeros((9, 2))), frozen(np.ones(9)), frozen(np.array([0, 6, 7], np.int64)),
              frozen(np.array([8, -1], np.int64)))
+    # and MPCModel.shift's (the answer, the supports' arrays: read-only)
+    shift(frozen(np.zeros(6)), 2, 1, 1, 1, frozen(np.array([2], np.int64)),
+          frozen(np.array([1, 1, 2], np.int64)), 1, 1)
     return time.perf_counter() - t

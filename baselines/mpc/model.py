@@ -1055,6 +1055,13 @@ class MPCModel:
         N = self.horizon
         if d < 0 or d >= N or x.shape != (layout.n,):
             return None
+        if (type(x) is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous
+                and not x.flags.writeable):  # (a solution's x: the compiled copy of the code below)
+            old_future = support.future
+            return _build_kernel().shift(
+                x, N, int(old_future.size), int(new_support.future.size),
+                int(old_future[0]) if old_future.size else 0, new_support.future, new_support.foot,
+                int(support.foot[-1]), d)
         out = np.empty(new_layout.n)
         old_future = support.future
         new_future = new_support.future
