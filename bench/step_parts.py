@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -68,9 +67,9 @@ def main() -> None:
         setattr(owner, attr, wrapper)
 
     ctrl = u.controller
-    # (instance attributes of the controller and the env; module functions where they are called:
-    # never the model's own methods, whose replacement would take the MPC's build off its
-    # compiled path, MPCModel.stacked_problem)
+    # (instance attributes of the controller, the env and the model; module functions where they
+    # are called: never the model's building methods, whose replacement would take the MPC's
+    # build off its compiled path, MPCModel.stacked_problem)
     timed(u.world, "step", "world step")
     timed(ctrl, "step", "  controller step")
     timed(ctrl, "build", "    build")
@@ -90,16 +89,7 @@ def main() -> None:
     timed(u, "_observation", "observation")
     timed(u, "_info", "info")
     timed(u, "_rewards", "rewards")
-    model_decode = ctrl.model.decode
-
-    def decode(*a: Any, **k: Any) -> Any:  # (decode is not one of the build's methods)
-        t0 = time.perf_counter()
-        try:
-            return model_decode(*a, **k)
-        finally:
-            spent["    decode"] = spent.get("    decode", 0.0) + time.perf_counter() - t0
-
-    ctrl.model.decode = decode
+    timed(ctrl.model, "decode", "    decode")  # (not one of the build's methods)
     action = np.zeros(2, np.float32)
 
     def run(n: int) -> None:
@@ -116,7 +106,7 @@ def main() -> None:
     run(args.steps)
     wall = time.perf_counter() - t0
     print(f"{args.controller} {args.preset}: {args.steps} env steps, {args.steps / wall:.1f} steps/s, "
-          f"{1e3 * wall / args.steps:.3f} ms a step (with the timers)", file=sys.stdout)
+          f"{1e3 * wall / args.steps:.3f} ms a step (with the timers)")
     order = ["world step", "  controller step", "    build", "    solve", "      merged QP attempt",
              "        its compiled call", "      make_solution", "    warm start", "    decode",
              "    Time to Danger", "  plant", "  crowd", "  clearance and first contact", "  perception",

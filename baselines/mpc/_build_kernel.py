@@ -100,21 +100,22 @@ def assemble(now: float, ahead: Array, tail_ahead: Array, t0: float, centres0: A
              velocities: Array, radii0: Array, growth: Array, radius: float, margin: float,
              pred: Array, com: Array, known: Array, current: NDArray[np.bool_], mx: Array, my: Array,
              decay: Array, coefs: Array, omega: float, omega2: float, stop0: float, halves: Array,
-             step_lo: Array, step_up: Array, vx: float, vy: float, template_A: Array, template_w: Array,
+             step_lo: Array, step_up: Array, vx: float, vy: float, template_A: Array,
              starts: NDArray[np.int64], coll_start: NDArray[np.int64]) -> tuple:
     """The MPC's whole stacked problem at one instant for the built-in blocks "walking" (outside
     the standing double support), "stop", "collision@k", "settle" and "objectives"
     (:meth:`baselines.mpc.model.MPCModel.stacked_problem`): the same operations, in the same
     order, as the blocks' numpy code and the controller's stacking, so the same bits.
 
-    ``template_A``/``template_w`` are the stack's rows and weights with the rows that depend on
-    the gait pattern or the layout only already in place (the collision rows are written here);
+    ``template_A`` is the stack's rows with those that depend on the gait pattern or the layout
+    only already in place (the collision rows are written here; the weights depend on nothing
+    else, so the caller's template is the stack's);
     ``starts`` the first rows of "walking", "stop" and "objectives" (-1 where absent),
     ``coll_start`` (N+J,) the row of each collision instant's first person (-1: not in the
     hierarchy). ``coefs`` (6, N+1): the CoM maps' coefficients of ``p_0`` and ``e_0`` (c, v, p)
     and a zero row; ``halves`` the CoP and CoM box half sizes (x, y, x, y); ``known`` the known
-    foot's centre, ``current`` (N,) the instants on it, ``vx``/``vy`` the reference velocity. Returns ``(A, lower, upper, weights,
-    consts (3, 2, N+1), ok)``: ``consts`` the maps' constants (c, v, p per axis), ``ok`` False
+    foot's centre, ``current`` (N,) the instants on it, ``vx``/``vy`` the reference velocity.
+    Returns ``(A, lower, upper, consts (3, 2, N+1), ok)``: ``consts`` the maps' constants (c, v, p per axis), ``ok`` False
     where a row is not finite or a bound pair is inconsistent (the caller then builds the
     problem by the validating path, which names the row)."""
     N = ahead.size
@@ -123,19 +124,23 @@ def assemble(now: float, ahead: Array, tail_ahead: Array, t0: float, centres0: A
     n = template_A.shape[1]
     m = template_A.shape[0]
     A = template_A.copy()
-    w = template_w.copy()
     lower = np.empty(m)
     upper = np.empty(m)
     consts = np.empty((3, 2, N + 1))
+    p0s = np.empty(2)  # the CoP now, per axis
+    feet = np.empty((2, N))  # the support centres' constants at instants 1..N (MPCModel._feet_both)
     # the CoM maps' constants (MPCModel._com_maps_both)
     for a in range(2):
         p0 = com[0, a] - com[2, a] / omega2
+        p0s[a] = p0
         eta0 = com[0, a] - com[1, a] / omega
         e0 = eta0 - p0
         for k in range(N + 1):
             consts[0, a, k] = coefs[0, k] * p0 + coefs[3, k] * e0
             consts[1, a, k] = coefs[1, k] * p0 + coefs[4, k] * e0
             consts[2, a, k] = coefs[2, k] * p0 + coefs[5, k]
+        for k in range(N):
+            feet[a, k] = known[a] if current[k] else 0.0
     c = consts[0]
     v = consts[1]
     pc = consts[2]
@@ -144,14 +149,12 @@ def assemble(now: float, ahead: Array, tail_ahead: Array, t0: float, centres0: A
     if r >= 0:
         for a in range(2):
             for k in range(N):
-                f = known[a] if current[k] else 0.0
-                dp = f - pc[a, k + 1]
+                dp = feet[a, k] - pc[a, k + 1]
                 lower[r + k] = dp - halves[a]
                 upper[r + k] = dp + halves[a]
             r += N
             for k in range(N):
-                f = known[a] if current[k] else 0.0
-                dc = f - c[a, k + 1]
+                dc = feet[a, k] - c[a, k + 1]
                 lower[r + k] = dc - halves[2 + a]
                 upper[r + k] = dc + halves[2 + a]
             r += N
@@ -163,7 +166,7 @@ def assemble(now: float, ahead: Array, tail_ahead: Array, t0: float, centres0: A
     r = starts[1]
     if r >= 0:
         for a in range(2):
-            p0 = com[0, a] - com[2, a] / omega2
+            p0 = p0s[a]
             xi0 = com[0, a] + com[1, a] / omega
             b = (xi0 - p0) - stop0 * p0
             lower[r + a] = b
@@ -179,8 +182,7 @@ def assemble(now: float, ahead: Array, tail_ahead: Array, t0: float, centres0: A
         r += 2 * N
         for a in range(2):
             for k in range(N):
-                f = known[a] if current[k] else 0.0
-                b = f - pc[a, k + 1]
+                b = feet[a, k] - pc[a, k + 1]
                 lower[r + a * N + k] = b
                 upper[r + a * N + k] = b
     # "collision@k" and "settle" (MPCModel.collision_rows)
@@ -213,7 +215,7 @@ def assemble(now: float, ahead: Array, tail_ahead: Array, t0: float, centres0: A
         for q in range(n):
             if not np.isfinite(A[i, q]):
                 ok = False
-    return A, lower, upper, w, consts, ok
+    return A, lower, upper, consts, ok
 
 
 @njit(cache=True)
@@ -278,7 +280,7 @@ def warm_up() -> float:
              frozen(np.zeros(2)), frozen(np.ones(1, np.bool_)), frozen(np.zeros((2, 2))),
              frozen(np.zeros((2, 2))), np.ones(1), frozen(np.ones((6, 2))), 3.0, 9.0, 0.5,
              frozen(np.ones(4)), frozen(np.zeros(2)), frozen(np.ones(2)), 0.5, 0.0,
-             frozen(np.zeros((9, 2))), frozen(np.ones(9)), frozen(np.array([0, 6, 7], np.int64)),
+             frozen(np.zeros((9, 2))), frozen(np.array([0, 6, 7], np.int64)),
              frozen(np.array([8, -1], np.int64)))
     # and MPCModel.shift's (the answer, the supports' arrays: read-only)
     shift(frozen(np.zeros(6)), 2, 1, 1, 1, frozen(np.array([2], np.int64)),

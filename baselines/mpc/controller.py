@@ -161,8 +161,8 @@ class MPCController:
         self._prev_at: tuple[Support, Any] | None = None
         # whether the last answer was the merged QP's (every level but the last met)
         self._prev_merged = True
-        # the level names of the stacked fast path's problems, per break-point array of its plans
-        self._stack_names: dict[int, tuple[np.ndarray, tuple[str, ...]]] = {}
+        # the level names of the stacked fast path's problems, per tuple of hierarchy levels
+        self._stack_names: dict[tuple[int, ...], tuple[str, ...]] = {}
 
     @property
     def model(self) -> MPCModel:
@@ -213,12 +213,11 @@ class MPCController:
         stacked = self.model.stacked_problem(state, zones, reference_velocity, predicted, self._levels)
         if stacked is not None:
             arrays, index, support, layout = stacked
-            names = self._stack_names.get(id(arrays[4]))
-            if names is None or names[0] is not arrays[4]:
-                if len(self._stack_names) >= 256:
-                    self._stack_names.clear()
-                names = self._stack_names[id(arrays[4])] = (arrays[4], tuple([self.level_names[i] for i in index]))
-            return LexProblem.trusted_stack(arrays, names[1]), index, support, layout
+            key = tuple(index)  # (a few per hierarchy: which levels have rows)
+            names = self._stack_names.get(key)
+            if names is None:
+                names = self._stack_names[key] = tuple([self.level_names[i] for i in index])
+            return LexProblem.trusted_stack(arrays, names), index, support, layout
         blocks, support, layout = self.model.blocks(
             state, zones, reference_velocity, predicted, names=self._block_names,
         )

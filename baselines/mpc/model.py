@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -139,6 +139,25 @@ def _block(A: np.ndarray, lower: np.ndarray, upper: np.ndarray, weights: np.ndar
     d["upper"] = upper
     d["weights"] = weights
     return b
+
+
+class _StackPlan(NamedTuple):
+    """Where each block of a hierarchy sits in :meth:`MPCModel.stacked_problem`'s stack for one
+    gait pattern and number of perceived people, and what depends on nothing else (read-only)."""
+
+    levels: tuple[tuple[str, ...], ...]  # the hierarchy's levels (block names) it was made for
+    layout: Layout
+    template_A: np.ndarray  # the stack's rows, those of the pattern or the layout in place
+    template_w: np.ndarray  # the stack's weights
+    starts: np.ndarray  # first rows of "walking", "stop", "objectives" (-1: absent)
+    coll_start: np.ndarray  # (N+J,) the first row of each collision instant (-1: absent)
+    bp: np.ndarray  # the problem levels' break points
+    index: tuple[int, ...]  # the hierarchy level of each problem level
+    mx: np.ndarray  # the CoM's maps at the collision instants (_collision_maps)
+    my: np.ndarray
+    step_lo: np.ndarray  # the step region's bounds before the known foot's offset
+    step_up: np.ndarray
+    current: np.ndarray  # (N,) the instants on the known foot
 
 
 @dataclass
@@ -560,7 +579,7 @@ class MPCModel:
         key = (id(levels), P)
         plans = entry.get("stacked plans")
         plan = plans.get(key) if plans is not None else None
-        if plan is None or plan[0] is not levels:
+        if plan is None or plan.levels is not levels:
             plan = self._stack_plan(support, entry, levels, P)
             if plan is None:
                 return None
@@ -569,26 +588,26 @@ class MPCModel:
             if len(plans) >= 64:
                 plans.clear()
             plans[key] = plan
-        _, layout, template_A, template_w, starts, coll_start, bp, index, mx, my, step_lo, step_up, current = plan
-        known = self._known_foot(state, support)
         coefs, halves = self._stack_constants()
-        omega = float(self.omega)
-        A, lower, upper, weights, consts, ok = _build_kernel().assemble(
+        A, lower, upper, consts, ok = _build_kernel().assemble(
             float(state.time), self._ahead, self._tail_ahead, float(zones.time), zones.centres,
             zones.velocities, zones.radii, zones.growth, float(self.robot.radius),
-            float(self.collision_margin), pred, state.com, known, current, mx, my, self.settle_decay,
-            coefs, omega, float(self.omega**2), float(self.stop_row[0]), halves, step_lo, step_up,
-            float(vref[0]), float(vref[1]), template_A, template_w, starts, coll_start)
+            float(self.collision_margin), pred, state.com, self._known_foot(state, support),
+            plan.current, plan.mx, plan.my, self.settle_decay, coefs, float(self.omega),
+            float(self.omega**2), float(self.stop_row[0]), halves, plan.step_lo, plan.step_up,
+            float(vref[0]), float(vref[1]), plan.template_A, plan.starts, plan.coll_start)
         if not ok:
             return None
         # decode() of this instant's answer reuses the maps (what terms() leaves there)
+        layout = plan.layout
         maps = []
         for a in (0, 1):
             mats = self._map_mats(layout, a)
             maps.append({"c": (mats["c"], consts[0, a]), "v": (mats["v"], consts[1, a]),
                          "p": (mats["p"], consts[2, a])})
         self._last_maps = (state, layout.n, maps)
-        return (A, lower, upper, weights, bp), list(index), support, layout
+        # (the weights depend only on the plan: its read-only array is every step's)
+        return (A, lower, upper, plan.template_w, plan.bp), list(plan.index), support, layout
 
     def _stack_constants(self) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`stacked_problem`'s constants: the CoM maps' coefficients of ``p_0`` and ``e_0``
@@ -605,7 +624,7 @@ class MPCModel:
         return out
 
     def _stack_plan(self, support: Support, entry: dict[str, Any], levels: tuple[tuple[str, ...], ...],
-                    P: int) -> tuple | None:
+                    P: int) -> _StackPlan | None:
         """Where each block of ``levels`` sits in :meth:`stacked_problem`'s stack for this gait
         pattern and ``P`` perceived people, and the rows that depend on nothing else (None where
         that path does not apply)."""
@@ -672,8 +691,8 @@ class MPCModel:
         bp = np.array(ends, dtype=np.int64)
         for arr in (template_A, template_w, starts, coll_start, bp):
             arr.setflags(write=False)
-        return (levels, layout, template_A, template_w, starts, coll_start, bp, tuple(index), mx, my,
-                step_lo, step_up, current)
+        return _StackPlan(levels, layout, template_A, template_w, starts, coll_start, bp, tuple(index),
+                          mx, my, step_lo, step_up, current)
 
     @block("walking")
     def block_walking(self, terms: StepTerms) -> Block:

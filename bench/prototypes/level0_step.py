@@ -35,9 +35,9 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 KERNEL = os.path.join(ROOT, "baselines", "lexls", "_activeset_kernel.py")
 
 
-def variant(source: str, upto: bool) -> str:
-    """The kernel's source with the regularised step (its ``solve`` takes ``lm_mu`` and, with
-    ``upto``, the number of levels to solve)."""
+def variant(source: str) -> str:
+    """The kernel's source with the regularised step (its ``solve`` takes ``lm_mu`` and the
+    number of levels to solve)."""
     s = source.replace("cache=True", "cache=False")
 
     def sub(old: str, new: str) -> None:
@@ -82,7 +82,7 @@ def variant(source: str, upto: bool) -> str:
 
 def load(workdir: str) -> object:
     with open(KERNEL) as f:
-        src = variant(f.read(), True)
+        src = variant(f.read())
     path = os.path.join(workdir, "level0_variant.py")
     with open(path, "w") as f:
         f.write(src)
