@@ -109,7 +109,7 @@ def solve(problem: LexProblem, backend: str = "sequential", *, x0: ArrayLike | N
     x0_arr = None
     if x0 is not None:
         x0_arr = np.asarray(x0, dtype=np.float64)
-        if x0_arr.shape != (problem.n,) or not np.all(np.isfinite(x0_arr)):
+        if x0_arr.shape != (problem.n,) or not np.isfinite(x0_arr).all():
             raise ProblemError(f"x0 must be a finite vector of shape ({problem.n},), got shape "
                                f"{x0_arr.shape}")
     return fn(problem, x0_arr, **{**defaults, **options})

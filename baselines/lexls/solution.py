@@ -79,7 +79,7 @@ def make_solution(problem: LexProblem, x: NDArray[np.float64], *, status: str, i
         return LexSolution(x, tuple(np.zeros(0) for _ in range(L)), np.zeros(L), status,
                            int(iterations), float(solve_time), backend, extras)
     ax = A @ x
-    v = ax - np.clip(ax, lower, upper)
+    v = ax - ax.clip(lower, upper)
     sq = (weights * v) ** 2
     stops = bp.tolist()
     starts = [0, *stops[:-1]]

@@ -343,10 +343,10 @@ class MPCController:
             # merged QP's: try that first again)
             norms = solution.violation_norms
             self._prev_merged = bool(solution.extras.get("merged", True)) or bool(
-                np.all(norms[:-1] <= _MERGED_AGAIN))
+                (norms[:-1] <= _MERGED_AGAIN).all())
             violations[index] = solution.violation_norms
             first = solution.violations[0] if index and index[0] == 0 else np.zeros(0)
-            worst = float(np.max(np.abs(first))) if first.size else 0.0
+            worst = float(np.abs(first).max()) if first.size else 0.0
             accepted = status == "optimal" and worst <= self.tolerance
         if accepted:
             assert solution is not None

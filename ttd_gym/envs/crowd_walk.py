@@ -516,7 +516,7 @@ class CrowdWalkEnv(gym.Env[np.ndarray, np.ndarray]):
         else:
             slots = _NO_SLOTS
         obs = build_observation(snapshot, slots, k)
-        return np.clip(obs, self._low, self._high, out=obs).astype(np.float32)
+        return obs.clip(self._low, self._high, out=obs).astype(np.float32)
 
     def _rewards(
         self, before: RobotState, after: RobotState, cs: ControlStep, action: np.ndarray, collided: bool
