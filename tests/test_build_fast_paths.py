@@ -10,10 +10,11 @@ support on, where the walking block takes its hull branch).
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import dataclasses
 
 import gymnasium as gym
+import numpy as np
+import pytest
 
 import ttd_gym  # noqa: F401  (registers the environment)
 from baselines.lexls import sequential_
@@ -160,7 +161,7 @@ def test_fast_blocks_are_ordinary_frozen_blocks() -> None:
     A, lo, up = np.zeros((2, 3)), np.zeros(2), np.ones(2)
     b = _block(A, lo, up)
     assert b == Block(A, lo, up) and b.rows == 2 and b.weights is None
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         b.A = A  # frozen like any Block
 
 
