@@ -56,6 +56,7 @@ def _params(policy: agents.LearnedPolicy) -> dict[str, np.ndarray]:
     return {k: v.detach().cpu().numpy().copy() for k, v in policy.model.policy.state_dict().items()}
 
 
+@pytest.mark.slow  # (a process of its own or a pool: seconds; the full suite runs it)
 def test_import_agents_does_not_import_torch() -> None:
     code = "import sys, agents, evaluation.cli; print('torch' in sys.modules, 'stable_baselines3' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

@@ -102,6 +102,7 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, message, capsys, tmp_path,
     assert not (tmp_path / "ttd-gym-results").exists()
 
 
+@pytest.mark.slow  # (a process of its own or a pool: seconds; the full suite runs it)
 def test_console_entry_point_prints_no_traceback(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.run(

@@ -194,6 +194,7 @@ def test_evaluate_in_memory_returns_sorted_keyed_table():
     pd.testing.assert_frame_equal(deterministic(df), deterministic(again))
 
 
+@pytest.mark.slow  # (a process of its own or a pool: seconds; the full suite runs it)
 def test_local_pool_gives_the_serial_table(tmp_path):
     scenarios = small_grid()
     serial = evaluate(POLICIES, scenarios, executor="serial", progress=False, runner=fake_runner)

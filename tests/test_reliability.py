@@ -319,6 +319,7 @@ def test_a_dying_worker_blames_no_innocent_policy_and_rerun_completes(tmp_path):
     assert len(df) == 2 * len(small_grid(2))
 
 
+@pytest.mark.slow  # (a process of its own or a pool: seconds; the full suite runs it)
 def test_a_raising_policy_is_reported_and_the_rest_saved(tmp_path):
     with pytest.raises(EpisodeError, match="policy 'alpha'.*synthetic failure"):
         evaluate(POLICIES, small_grid(1), out=tmp_path, executor="local", workers=2, progress=False,
