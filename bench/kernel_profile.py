@@ -130,18 +130,23 @@ def instrument(source: str) -> str:
     return s
 
 
-def load_timed(checkout: str, tag: str, workdir: str):
-    """The timed copy of ``checkout``'s kernel, as a module."""
-    with open(os.path.join(checkout, KERNEL)) as f:
-        src = instrument(f.read())
-    path = os.path.join(workdir, f"timed_kernel_{tag}.py")
+def module_from_source(source: str, name: str, workdir: str):
+    """``source`` (a variant of the kernel) written to ``workdir/name.py`` and imported."""
+    path = os.path.join(workdir, f"{name}.py")
     with open(path, "w") as f:
-        f.write(src)
-    spec = importlib.util.spec_from_file_location(f"timed_kernel_{tag}", path)
+        f.write(source)
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     assert spec.loader is not None
     spec.loader.exec_module(mod)
     return mod
+
+
+def load_timed(checkout: str, tag: str, workdir: str):
+    """The timed copy of ``checkout``'s kernel, as a module."""
+    with open(os.path.join(checkout, KERNEL)) as f:
+        src = instrument(f.read())
+    return module_from_source(src, f"timed_kernel_{tag}", workdir)
 
 
 def record(controller: str, preset: str, steps: int) -> list[tuple]:

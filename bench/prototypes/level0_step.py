@@ -22,7 +22,6 @@ call. It prints ms per call, the ratio, how far the answers move and how many ce
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import sys
 import tempfile
@@ -81,16 +80,10 @@ def variant(source: str) -> str:
 
 
 def load(workdir: str) -> object:
+    from kernel_profile import module_from_source
+
     with open(KERNEL) as f:
-        src = variant(f.read())
-    path = os.path.join(workdir, "level0_variant.py")
-    with open(path, "w") as f:
-        f.write(src)
-    spec = importlib.util.spec_from_file_location("level0_variant", path)
-    mod = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(mod)
-    return mod
+        return module_from_source(variant(f.read()), "level0_variant", workdir)
 
 
 def certified(call: tuple, x: np.ndarray) -> bool:

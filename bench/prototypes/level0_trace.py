@@ -20,7 +20,6 @@ an iteration until the next long step releases them again.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import sys
 import tempfile
@@ -74,17 +73,11 @@ def main() -> None:
         parser.error("--steps must be >= 1 and --calls >= 0")
     sys.path.insert(0, ROOT)
     sys.path.insert(0, os.path.dirname(HERE))
-    from kernel_profile import record
+    from kernel_profile import module_from_source, record
 
     calls = record(args.controller, "fine", args.steps)
     with tempfile.TemporaryDirectory() as workdir, open(KERNEL) as f:
-        path = os.path.join(workdir, "level0_traced.py")
-        with open(path, "w") as out:
-            out.write(traced(f.read()))
-        spec = importlib.util.spec_from_file_location("level0_traced", path)
-        mod = importlib.util.module_from_spec(spec)
-        assert spec.loader is not None
-        spec.loader.exec_module(mod)
+        mod = module_from_source(traced(f.read()), "level0_traced", workdir)
         for c in picked:
             if c >= len(calls):
                 print(f"call {c}: only {len(calls)} kernel calls in {args.steps} steps")
