@@ -92,7 +92,8 @@ def screen(states, u, times, omega, omega2, p_times, t_ref, origins, velocities,
                 missing = True
     if count > 0 and missing:
         both = np.empty(n0 + count)
-        both[:n0] = t
+        for i in range(n0):  # (not ``both[:n0] = t``: numba's shape check for it costs seconds of compile)
+            both[i] = t[i]
         c = n0
         for q in range(1, times.shape[0] - 1):
             b = times[q]

@@ -62,7 +62,7 @@ def _rebuild(A: Array, W: NDArray[np.int64], k: int, Qr: Array, Rr: Array,
              rank_tol: float) -> int:
     """Orthonormal basis of the rows ``A[W[:k]]`` from scratch; dependent rows are dropped
     from ``W`` (returns the new ``k``)."""
-    kk = 0
+    kk = np.int64(0)
     for j in range(k):
         if _orth_add(Qr, Rr, kk, A[W[j]].copy(), rank_tol):
             W[kk] = W[j]
@@ -145,8 +145,11 @@ def _grow(Z: Array, Qr: Array, k: int) -> Array:
         _project_out_rows(v, Qr, k)
     nv = np.sqrt(np.dot(v, v))
     out = np.empty((n, q + 1))
-    out[:, :q] = Z
+    # (element loops here and below, not slice assignments from arrays: numba compiles a shape
+    # check for those that cost ~4 s of the first compile, and the copies are the same)
     for t in range(n):
+        for s in range(q):
+            out[t, s] = Z[t, s]
         out[t, q] = v[t] / nv
     return out
 
@@ -157,9 +160,11 @@ def _complement(Qr: Array, k: int, n: int) -> Array:
     null space), by a Householder QR of ``[Qr[:k]^T, I]``."""
     if k == 0:
         return np.eye(n)
-    B = np.empty((n, k + n))
-    B[:, :k] = Qr[:k].T
-    B[:, k:] = np.eye(n)
+    B = np.zeros((n, k + n))
+    for t in range(n):  # [Qr[:k]^T, I]
+        for s in range(k):
+            B[t, s] = Qr[s, t]
+        B[t, k + t] = 1.0
     Q, _R = np.linalg.qr(B)
     return np.ascontiguousarray(Q[:, k:n])
 
@@ -249,7 +254,9 @@ def _line_min(axl: Array, sl: Array, lo: Array, up: Array, w2: Array, c0: float,
                 d_prev = d_j
             if j0 < 0:  # beyond the probes: the rest sorted, a binary search over them
                 lo_j = min(nb, LINE_PROBES)
-                bps[lo_j:nb] = np.sort(bps[lo_j:nb])
+                rest = np.sort(bps[lo_j:nb])
+                for t in range(nb - lo_j):
+                    bps[lo_j + t] = rest[t]
                 j1 = nb - 1  # the last breakpoint's derivative is >= 0
                 j0 = lo_j
                 while j0 < j1:
@@ -399,9 +406,11 @@ def _model_step(B: Array, r: Array, sreg2: float, zx: Array, rcond: float, mnorm
             return u
     if sreg2 > 0.0:  # the minimum-norm term as rows
         Bs = np.zeros((rows + q, q))
-        Bs[:rows] = B
         rs = np.zeros(rows + q)
-        rs[:rows] = r
+        for i in range(rows):
+            for t in range(q):
+                Bs[i, t] = B[i, t]
+            rs[i] = r[i]
         sr = np.sqrt(sreg2)
         for i in range(q):
             Bs[rows + i, i] = sr
@@ -591,7 +600,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
     inW = np.zeros(m, np.bool_)
     side = np.zeros(m, np.int64)  # in W: -1 at the band's lower edge, +1 upper, 0 fixed
     W = np.empty(n + 1, np.int64)
-    k = 0
+    k = np.int64(0)
     Qr = np.zeros((n + 1, n))  # the working rows' orthonormal basis, one vector a row
     Rr = np.zeros((n + 1, n + 1))
     iters = np.zeros(L, np.int64)
@@ -691,8 +700,8 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                 # minimiser of the level's cost along p
                 pn = np.sqrt(np.dot(p, p))
                 a_hi = np.inf
-                block = -1
-                bside = 0
+                block = np.int64(-1)
+                bside = np.int64(0)
                 # the kept rows are the upper levels' rows, A[:s0]: two products for all
                 Ak = A[:s0]
                 Akp = Ak @ p
@@ -745,7 +754,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
                         # repeat to the iteration cap (`paper`: 183 of 67 253 protocol steps).
                         # Both bases from scratch, and the step again from the same point.
                         k = _rebuild(A, W, k, Qr, Rr, rank_tol)
-                        zk = -1
+                        zk = np.int64(-1)
                         updates = 0
                         continue
                     if k != k_before:
@@ -812,7 +821,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             # degenerate vertex: more rows at a bound than variables) Bland's rule instead, the
             # wrong-signed row of smallest index (the ratio test already takes the smallest
             # index among ties), which cannot cycle
-            worst = -1
+            worst = np.int64(-1)
             tol_v = dual_tol * np.sqrt(np.dot(g, g))
             worst_v = tol_v
             for j in range(k):
@@ -837,7 +846,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             else:  # both bases from scratch now and then: the updates' rounding does not
                 # accumulate
                 k = _rebuild(A, W, k, Qr, Rr, rank_tol)
-                zk = -1
+                zk = np.int64(-1)
                 updates = 0
             continue
         iters[lev] = it
@@ -853,7 +862,7 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
             if lo[i] == up[i]:
                 klo[i] = ax
                 khi[i] = ax
-                k, Z, zk = _add(Qr, Rr, W, k, inW, side, A, i, 0, rank_tol, Z, zk)
+                k, Z, zk = _add(Qr, Rr, W, k, inW, side, A, i, np.int64(0), rank_tol, Z, zk)
                 continue
             klo[i] = min(lo[i], ax)
             khi[i] = max(up[i], ax)

@@ -112,7 +112,8 @@ def _run(fn: int, P: np.ndarray, a: np.ndarray, Cf: np.ndarray, bv: np.ndarray, 
         for j in range(n):
             G[j, i] = P[i, j]
     av = buf[n * n:n * n + n]
-    av[:] = a
+    for i in range(n):  # (not ``av[:] = a``: numba's shape check for it costs seconds of compile)
+        av[i] = a[i]
     rest = buf[n * n + n:]
     rest[:] = 0.0
     sol = rest[:n]
@@ -139,7 +140,8 @@ def solve(fn: int, P: np.ndarray, a: np.ndarray, C: np.ndarray, b: np.ndarray, m
     if C.shape[0] == 0:
         Cf = np.zeros((1, P.shape[0]))
         bv = np.full(1, -1.0)
-        return _run(fn, P, a, Cf, bv, 0)
+        return _run(fn, P, a, Cf, bv, np.int64(0))  # (an int64, not the literal 0: numba would
+        # compile a second specialisation for it)
     return _run(fn, P, a, C.copy(), b.copy(), meq)
 
 
@@ -153,7 +155,7 @@ def merged_qp(fn: int, P: np.ndarray, a: np.ndarray, A: np.ndarray, lo: np.ndarr
     m, n = A.shape
     if P.shape[0] != n or P.shape[1] != n or a.size != n or lo.size != m or up.size != m:
         raise ValueError("merged QP: P must be (n, n), a (n,), A (m, n), lo and up (m,)")
-    meq = 0
+    meq = np.int64(0)  # (int64 from the start: a literal 0 costs a second specialisation of _run)
     nl = 0
     nu = 0
     for i in range(m):
@@ -166,7 +168,7 @@ def merged_qp(fn: int, P: np.ndarray, a: np.ndarray, A: np.ndarray, lo: np.ndarr
                 nu += 1
     rows = meq + nl + nu
     if rows == 0:
-        code, x, _ = solve(fn, P, a, np.zeros((0, n)), np.zeros(0), 0)
+        code, x, _ = solve(fn, P, a, np.zeros((0, n)), np.zeros(0), np.int64(0))
         return code, x
     Cf = np.empty((rows, n))
     bv = np.empty(rows)
