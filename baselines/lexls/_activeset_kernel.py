@@ -2,6 +2,12 @@
 
 A separate module so that importing :mod:`baselines.lexls` does not import numba; numba compiles
 these functions on first call and keeps them in its on-disk cache (``cache=True``).
+
+Two habits keep that first compile short (~28 s instead of ~37 s): an integer that reaches another
+compiled function starts as ``np.int64(...)``, not as a literal (numba would type the call once
+with the literal's own type and again with ``int64``: a second copy of the callee), and arrays are
+copied into slices by element loops, not by slice assignment (numba compiles a shape-mismatch
+error helper for the first of those in a process, ~4 s).
 """
 
 from __future__ import annotations
