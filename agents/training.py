@@ -366,7 +366,8 @@ def _run(
 
     from baselines import warm_up
 
-    warm_up()  # the workers load numba's cache
+    warm_up(parallel=True)  # the workers load numba's cache (on a fresh installation the solver
+    # compiles in a second process meanwhile, as in the evaluation harness)
     probe = conditions[0]()  # validates env_kwargs here, with the env's own messages
     try:
         layout = layout_of_env(env_kw)
