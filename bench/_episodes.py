@@ -36,15 +36,16 @@ def drive(env: Any, steps: int, seed: int = 0) -> int:
     return seed
 
 
-def run_worker(cmd: list[str], root: str) -> dict:
+def run_worker(cmd: list[str], root: str, extra_env: dict[str, str] | None = None) -> dict:
     """The result of ``cmd``, a bench worker that prints one JSON line with the ``"root"`` of the
     checkout it imported, run in a fresh process on the checkout ``root`` (``PYTHONPATH=root``,
-    one BLAS thread). Exits naming both if the worker imported another checkout."""
+    one BLAS thread, and ``extra_env``). Exits naming both if the worker imported another
+    checkout."""
     import json
     import os
     import subprocess
 
-    env = {**os.environ, "PYTHONPATH": root, "OPENBLAS_NUM_THREADS": "1"}
+    env = {**os.environ, "PYTHONPATH": root, "OPENBLAS_NUM_THREADS": "1", **(extra_env or {})}
     out = subprocess.run(cmd, cwd=root, env=env, check=True, capture_output=True, text=True)
     result = json.loads(out.stdout.strip().splitlines()[-1])
     if os.path.realpath(result["root"]) != os.path.realpath(root):

@@ -19,26 +19,27 @@ e.g. once for a literal integer argument and once for ``int64``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
+
+from _episodes import run_worker  # (this directory's module)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
 _TIMED = """
-import json, sys, time
+import json, os, time
 t0 = time.perf_counter()
 import baselines
 seconds = baselines.warm_up(parallel={parallel})
-print(json.dumps({{"warm_up": seconds, "with_import": time.perf_counter() - t0}}))
+root = os.path.dirname(os.path.dirname(os.path.abspath(baselines.__file__)))
+print(json.dumps({{"warm_up": seconds, "with_import": time.perf_counter() - t0, "root": root}}))
 """
 
 _FUNCTIONS = """
-import collections, json, time
+import json, os, time
 from numba.core import dispatcher
 original = dispatcher.Dispatcher.compile
 records = []
@@ -53,16 +54,15 @@ def timed(self, sig):
 dispatcher.Dispatcher.compile = timed
 import baselines
 total = baselines.warm_up()
-print(json.dumps({"total": total, "records": records}))
+root = os.path.dirname(os.path.dirname(os.path.abspath(baselines.__file__)))
+print(json.dumps({"total": total, "records": records, "root": root}))
 """
 
 
 def _run(checkout: str, code: str) -> dict:
+    """``code`` in a fresh process on ``checkout`` with its own empty numba cache."""
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": checkout}
-        out = subprocess.run([sys.executable, "-c", code], cwd=checkout, env=env, check=True,
-                             capture_output=True, text=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+        return run_worker([sys.executable, "-c", code], checkout, {"NUMBA_CACHE_DIR": cache})
 
 
 def functions() -> None:

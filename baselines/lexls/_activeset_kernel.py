@@ -151,8 +151,7 @@ def _grow(Z: Array, Qr: Array, k: int) -> Array:
         _project_out_rows(v, Qr, k)
     nv = np.sqrt(np.dot(v, v))
     out = np.empty((n, q + 1))
-    # (element loops here and below, not slice assignments from arrays: numba compiles a shape
-    # check for those that cost ~4 s of the first compile, and the copies are the same)
+    # (element loops here and below, not slice assignments from arrays: the module docstring)
     for t in range(n):
         for s in range(q):
             out[t, s] = Z[t, s]
