@@ -84,9 +84,12 @@ def instrument(source: str) -> str:
         ("    return _qrcp_solve(B, r, rcond * mnorm)",
          "    prof[21] += 1\n    prof[22] += B.shape[0]\n    prof[23] += B.shape[1]\n"
          "    uu = _qrcp_solve(B, r, rcond * mnorm)\n    prof[25] += now(buf) - t_\n    return uu"))
-    sub("          max_iter: int, gram_tol: float) -> tuple:",
-        "          max_iter: int, gram_tol: float, prof) -> tuple:\n    buf = np.zeros(2, np.int64)\n"
-        "    t_ = 0.0")
+    sub("          max_iter: int, gram_tol: float, stop_above: float) -> tuple:",
+        "          max_iter: int, gram_tol: float, stop_above: float, prof) -> tuple:\n"
+        "    buf = np.zeros(2, np.int64)\n    t_ = 0.0",
+        ("          max_iter: int, gram_tol: float) -> tuple:",
+         "          max_iter: int, gram_tol: float, prof) -> tuple:\n    buf = np.zeros(2, np.int64)\n"
+         "    t_ = 0.0"))
     sub("            if rows > 0:\n                M = np.empty",
         "            t_ = now(buf)\n            if rows > 0:\n                M = np.empty")
     sub("                # the model's minimiser in the working rows' null space, p = Z u",
@@ -161,6 +164,7 @@ def record(controller: str, preset: str, steps: int) -> list[tuple]:
     class Recorder:
         OK = kern.OK
         MAX_ITER = kern.MAX_ITER
+        STOPPED = kern.STOPPED
 
         @staticmethod
         def solve(*args):
@@ -182,8 +186,10 @@ def replay(mod, calls: list[tuple]) -> tuple[float, np.ndarray, list[np.ndarray]
     prof = np.zeros(30)
     xs = []
     t0 = time.perf_counter()
+    # (a kernel older than its stop_above argument, the last, solves every level: without it)
+    takes_stop = "stop_above" in mod.solve.py_func.__code__.co_varnames
     for args in calls:
-        xs.append(mod.solve(*args, prof)[0])
+        xs.append(mod.solve(*(args if takes_stop else args[:13]), prof)[0])
     return time.perf_counter() - t0, prof, xs
 
 

@@ -287,7 +287,9 @@ def run_episode(
             ttd = float(info["ttd"])
             ttds.append(min(ttd, horizon) if not math.isnan(ttd) else math.nan)
             fallbacks += bool(info["fallback"])
-            failures += info["solver_status"] != "optimal"
+            # ("stopped": the solver ended after a first level the controller cannot accept, a
+            # fallback step, not a failure)
+            failures += info["solver_status"] not in ("optimal", "stopped")
             retries += bool(info.get("solver_retried", False))
             if first is None and info.get("collision", False):
                 first = info

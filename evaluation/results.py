@@ -132,7 +132,7 @@ SCHEMA: tuple[Column, ...] = (
     Column("mean_ttd", "float", "mean over steps of the TTD, each capped at the MPC horizon N T [s]", nan=True, **_NONNEG),
     Column("min_ttd", "float", "minimum over steps of the TTD, each capped at the MPC horizon N T [s]", nan=True, inf=True, **_NONNEG),
     Column("fallbacks", "int", "steps on which the controller kept its previous plan [-]", **_NONNEG),
-    Column("solver_failures", "int", "steps whose solver status was not 'optimal' [-]", **_NONNEG),
+    Column("solver_failures", "int", "steps whose solver failed (status neither 'optimal' nor 'stopped') [-]", **_NONNEG),
     Column("solver_retries", "float", "steps on which the MPC's first solver failed and its retry backend "
            "(the safety net) ran [-]; nan: not recorded (files written before the column existed)",
            nan=True, default=float("nan"), **_NONNEG),

@@ -113,6 +113,41 @@ def test_episode_rows_count_the_solver_retries() -> None:
     assert row["solver_retries"] == retried
 
 
+def test_mpc_stops_the_solver_at_a_first_level_it_cannot_accept_and_falls_back_as_before() -> None:
+    """MPC_PS with the paper's errors: where the first level (walking, collision, settling, stop)
+    cannot be met to the controller's tolerance, the activeset solver stops after it (status
+    "stopped") and the controller falls back, as it did when the lower levels were solved too
+    (``stop_above=inf``: the same fallback on every step, the same plans followed). An episode
+    row counts those steps as fallbacks, not as solver failures."""
+    import gymnasium as gym
+
+    import ttd_gym  # noqa: F401
+    from evaluation.episode import run_episode
+    from evaluation.scenarios import make_scenario
+
+    runs = {}
+    for stop in (None, float("inf")):
+        options = {} if stop is None else {"solver_options": {"stop_above": stop}}
+        env = gym.make("ttd_gym/CrowdWalk-v0", controller="mpc_ps", crowd_size=16, position_error=0.15,
+                       velocity_error=0.05, max_time=8.0, controller_options=options)
+        env.reset(seed=7)
+        steps = []
+        while True:
+            _o, _r, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+            steps.append((info["fallback"], info["solver_status"], info["com"].copy()))
+            if terminated or truncated:
+                break
+        env.close()
+        runs[stop] = steps
+    stopped = [s for s in runs[None] if s[1] == "stopped"]
+    assert len(stopped) >= 5 and all(fallback for fallback, _status, _com in stopped)
+    assert {status for _f, status, _c in runs[float("inf")]} == {"optimal"}
+    assert [f for f, _s, _c in runs[None]] == [f for f, _s, _c in runs[float("inf")]]
+    np.testing.assert_allclose([c for *_, c in runs[None]], [c for *_, c in runs[float("inf")]], atol=1e-9)
+    row = run_episode("mpc_ps", make_scenario(16, 0.15, 0.05, 7), env_kwargs={"max_time": 8.0})
+    assert row["solver_failures"] == 0 and row["fallbacks"] > 0
+
+
 @pytest.mark.slow
 def test_default_backend_solves_every_problem_and_is_certified_on_every_fine_one(corpus) -> None:
     """The default (sequential) backend raises on none of the 126 problems, and its answer is
@@ -258,7 +293,7 @@ def test_activeset_restarts_from_zero_where_its_warm_start_fails(monkeypatch) ->
     calls = []
 
     class CapFromWarmStart:  # the real kernel, except that it "cycles" from any start but 0
-        OK, MAX_ITER = real.OK, real.MAX_ITER
+        OK, MAX_ITER, STOPPED = real.OK, real.MAX_ITER, real.STOPPED
 
         @staticmethod
         def solve(*args):
@@ -292,6 +327,43 @@ def test_activeset_rejects_bad_options_by_name(corpus) -> None:
         solve(problem, backend="activeset", max_iter=0)
     with pytest.raises(ProblemError, match=r"rcond=-1.0 must be a finite number >= 0"):
         solve(problem, backend="activeset", rcond=-1.0)
+
+
+def test_activeset_rejects_a_bad_stop_above_by_name(corpus) -> None:
+    from baselines.lexls import ProblemError
+
+    problem = corpus[0][0]
+    for bad in (-1.0, float("nan"), "1e-3", True, None):
+        with pytest.raises(ProblemError, match=r"option stop_above=.* must be a number >= 0"):
+            solve(problem, backend="activeset", stop_above=bad)
+
+
+def test_activeset_stop_above_ends_the_solve_at_an_unmet_first_level(corpus) -> None:
+    """Where the first level's optimum violates a row by more than ``stop_above`` the answer is
+    that level's optimum, status "stopped", whose worst first-level violation is the full
+    solve's (every optimum of a level has the same violations); elsewhere the option changes
+    nothing, bit for bit. The MPC passes its acceptance tolerance (1 mm) and discards such
+    answers anyway."""
+    stopped = kept = 0
+    for problem, meta in corpus:
+        full = solve(problem, backend="activeset", merged_first=False)
+        worst = float(np.abs(full.violations[0]).max(initial=0.0))
+        for tol in (1e-3, worst * 0.5, worst * 2.0 + 1e-12):
+            sol = solve(problem, backend="activeset", merged_first=False, stop_above=tol)
+            if worst > tol * (1.0 + 1e-6) + 1e-9:
+                assert sol.status == "stopped", meta
+                assert sol.extras["level_iterations"][1:] == (0,) * (len(problem) - 1), meta
+                # the worst violation, what the MPC's acceptance reads, to rounding; the level's
+                # cost to its solve's own accuracy (on `paper` the lower levels move within the
+                # rounding-size room level 0 leaves, by up to 2.2e-6 of its cost)
+                assert abs(float(np.abs(sol.violations[0]).max()) - worst) <= 1e-11, meta
+                assert sol.violation_norms[0] <= full.violation_norms[0] * (1 + 1e-5) + 1e-12, meta
+                stopped += 1
+            elif worst < tol * (1.0 - 1e-6) - 1e-9:
+                assert sol.status == "optimal", meta
+                assert np.array_equal(sol.x, full.x), meta
+                kept += 1
+    assert stopped >= 40 and kept >= 100, (stopped, kept)
 
 
 def _regressions() -> list[tuple[LexProblem, np.ndarray, dict]]:

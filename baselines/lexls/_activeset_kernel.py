@@ -18,8 +18,9 @@ from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
-# exit codes of :func:`solve`
-OK, MAX_ITER, NONFINITE = 0, 1, 2
+# exit codes of :func:`solve` (STOPPED: the first level's optimum violates a row by more than
+# ``stop_above``; the lower levels were not solved)
+OK, MAX_ITER, NONFINITE, STOPPED = 0, 1, 2, 3
 
 #: Zero-length steps in a row after which a level's leaving row is chosen by Bland's rule (the
 #: wrong-signed row of smallest index) instead of the most wrong multiplier. The bands' widening
@@ -590,9 +591,11 @@ def _shrink(Z: Array, c: Array) -> Array:
 @njit(cache=True)
 def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x0: Array,
           reg: float, rank_tol: float, rcond: float, dual_tol: float, decrease_tol: float,
-          max_iter: int, gram_tol: float) -> tuple:
+          max_iter: int, gram_tol: float, stop_above: float) -> tuple:
     """The lexicographic optimum (see :mod:`baselines.lexls.activeset_`): ``(x, exit code,
-    level reached, iterations per level, degeneracy widenings)``."""
+    level reached, iterations per level, degeneracy widenings)``. Where the first level's
+    optimum violates one of its rows by more than ``stop_above`` (``|a x - clip(a x, lo, up)|``),
+    it returns that optimum with ``STOPPED`` instead of solving the lower levels."""
     m, n = A.shape
     L = starts.size - 1
     x = x0.copy()
@@ -858,6 +861,14 @@ def solve(A: Array, lo: Array, up: Array, w: Array, starts: NDArray[np.int64], x
         for q in range(n):
             if not np.isfinite(x[q]):
                 return x, NONFINITE, lev, iters, widened
+        if lev == 0 and stop_above < np.inf:
+            # the first level's worst violation: the same at every optimum of that level (its
+            # violations are), so the lower levels cannot bring it below stop_above
+            worst0 = 0.0
+            for i in range(mk):
+                worst0 = max(worst0, lol[i] - axl[i], axl[i] - upl[i])
+            if worst0 > stop_above:
+                return x, STOPPED, lev, iters, widened
         # keep the level: bands at its optimum, equalities fixed, violated rows into W
         if zk == k:
             zfresh = False  # the rows added below update Z

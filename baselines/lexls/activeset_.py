@@ -66,7 +66,7 @@ Array = NDArray[np.float64]
 #: Options accepted by :func:`solve_activeset` and their defaults.
 OPTIONS: dict[str, Any] = {"reg": 1e-10, "rank_tol": 1e-10, "rcond": 1e-12, "dual_tol": 1e-9,
                            "decrease_tol": 1e-14, "max_iter": 20, "gram_tol": 1e-8,
-                           "merged_first": True}
+                           "merged_first": True, "stop_above": math.inf}
 
 
 def _compiled() -> Any:
@@ -89,7 +89,8 @@ def warm_up() -> float:
     kern = _compiled()
     A = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
     kern.solve(A, np.array([-np.inf, 0.0, 1.0]), np.array([1.0, 0.0, 1.0]), np.ones(3),
-       np.array([0, 2, 3], np.int64), np.zeros(2), 1e-10, 1e-10, 1e-12, 1e-9, 1e-14, 20, 1e-8)
+       np.array([0, 2, 3], np.int64), np.zeros(2), 1e-10, 1e-10, 1e-12, 1e-9, 1e-14, 20, 1e-8,
+       np.inf)
     return time.perf_counter() - t
 
 
@@ -104,7 +105,12 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
     cap per level, times (rows + variables), ``gram_tol`` the Cholesky pivot ratio below which
     the model's step is solved by the pivoted QR, ``merged_first`` whether to try the sequential backend's
     merged QP first (every level but the last met at once: then that QP's point is the answer,
-    the same bits as the sequential backend's; else the active-set method runs). ``x0`` is the
+    the same bits as the sequential backend's; else the active-set method runs), ``stop_above``
+    (default ``inf``: off) a violation, in the rows' units, above which the first level ends the
+    solve: where the first level's optimum violates one of its rows by more than it, the lower
+    levels are not solved and the answer is that optimum, with status ``"stopped"`` (every
+    optimum of a level has the same violations, so no lower level could bring them below it; the
+    MPC passes its acceptance tolerance, since it discards such an answer anyway). ``x0`` is the
     active-set method's starting point (default 0); where the method fails from ``x0`` (its
     iteration cap, or a non-finite point), it runs once more from 0 (``extras["restarted"]``).
 
@@ -124,6 +130,13 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
             raise ProblemError(f"option {key}={v!r} must be a finite number >= 0")
     if not (isinstance(options["max_iter"], int) and options["max_iter"] >= 1):
         raise ProblemError(f"option max_iter={options['max_iter']!r} must be an int >= 1")
+    stop = options["stop_above"]
+    try:  # (a number >= 0; inf allowed, NaN not)
+        ok = isinstance(stop, (int, float)) and not isinstance(stop, bool) and float(stop) >= 0
+    except OverflowError:  # an int too large for a float
+        ok = False
+    if not ok:
+        raise ProblemError(f"option stop_above={stop!r} must be a number >= 0 (inf: never stop)")
     if not isinstance(options["merged_first"], bool):
         raise ProblemError(f"option merged_first={options['merged_first']!r} must be a bool")
     if options["merged_first"]:
@@ -146,22 +159,23 @@ def solve_activeset(problem: LexProblem, x0: Array | None = None, **options: Any
                           float(options["reg"]), float(options["rank_tol"]),
                           float(options["rcond"]), float(options["dual_tol"]),
                           float(options["decrease_tol"]), int(options["max_iter"]),
-                          float(options["gram_tol"]))
+                          float(options["gram_tol"]), float(options["stop_above"]))
 
     x, code, at, iters, widened = run(x_start)
     restarted = False
-    if code != kern.OK and x0 is not None:
+    if code != kern.OK and code != kern.STOPPED and x0 is not None:
         # a warm start can lead the method into a cycle that a start from 0 avoids (10 of
         # 819 143 `fine` protocol steps hit the cap from the MPC's carried answer; with this,
         # 2 steps of those episodes still do): once more from 0 before giving up
         x, code, at, iters, widened = run(np.zeros(problem.n))
         restarted = True
-    if code != kern.OK:
+    if code != kern.OK and code != kern.STOPPED:
         lev = problem.levels[at]
         why = "reached its iteration cap" if code == kern.MAX_ITER else "produced a non-finite point"
         raise SolverError(f"the activeset backend {why} at level {at} ({lev.name!r}) after "
                           f"{int(iters[at])} iterations")
-    return make_solution(problem, x, status="optimal", iterations=int(iters.sum()),
+    return make_solution(problem, x, status="stopped" if code == kern.STOPPED else "optimal",
+                         iterations=int(iters.sum()),
                          solve_time=time.perf_counter() - t0, backend="activeset",
                          extras={"merged": False, "level_iterations": tuple(int(i) for i in iters),
                                  "widened": int(widened), "restarted": restarted})

@@ -31,7 +31,9 @@ class LexSolution:
     violation_norms : ndarray, shape (P,)
         Per level, the weighted squared norm ``sum (weights * v)**2`` at ``x``.
     status : str
-        ``"optimal"``; a failure raises :class:`SolverError` instead of being returned.
+        ``"optimal"``, or ``"stopped"`` where the ``activeset`` backend's option ``stop_above``
+        ended the solve after the first level (``x`` is that level's optimum; the lower levels
+        were not solved); a failure raises :class:`SolverError` instead of being returned.
     iterations : int
         Solver iterations, summed over the QPs solved.
     solve_time : float

@@ -28,6 +28,13 @@ __all__ = ["CURB_MODES", "MPCController", "RETRY_OPTIONS"]
 #: merged QP first again (MPCController._activeset_start)
 _MERGED_AGAIN = 1e-16
 
+#: How far above the acceptance tolerance the first level's optimum must violate a row for the
+#: activeset backend to stop there (option ``stop_above``; MPCController.step): every optimum of
+#: a level has the same violations, and on 561 recorded kernel calls the first level's worst
+#: violation after it and after the last level agreed to 5e-12, so the accept/fall-back decision
+#: is the one the whole solve gives.
+_STOP_MARGIN = 1e-9
+
 #: What block ``"curb"`` bounds (MPC_TTD_CURB): the CoM's speed towards each person whose collision
 #: row is unmet, the closing speed with that person, both components of the CoM's velocity, or the
 #: CoM's velocity relative to each such person (an octagon of inradius ``curb_speed``), or its
@@ -323,6 +330,11 @@ class MPCController:
             warm, options = None, self.solver_options
             if self.solver == "activeset":
                 warm, options = self._activeset_start(support, layout, problem.n)
+                if index and index[0] == 0 and "stop_above" not in options:
+                    # an answer whose first level violates a row by more than the tolerance is
+                    # not followed (the fallback below), so the lower levels would be solved for
+                    # nothing: the solver stops after the first level there (status "stopped")
+                    options = {**options, "stop_above": self.tolerance + _STOP_MARGIN}
             solution = solve(problem, backend=self.solver, x0=warm, **options)
             status = solution.status
         except LexError as error:

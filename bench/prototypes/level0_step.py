@@ -57,8 +57,8 @@ def variant(source: str) -> str:
         "        if dmax > 0.0 and _chol(G, 0.0, 0.0):\n"
         "            return _chol_solve(G, -(B.T @ r))\n"
         "    if sreg2 > 0.0:  # the minimum-norm term as rows\n")
-    sub("          max_iter: int, gram_tol: float) -> tuple:",
-        "          max_iter: int, gram_tol: float, lm_mu: float, upto: int) -> tuple:")
+    sub("          max_iter: int, gram_tol: float, stop_above: float) -> tuple:",
+        "          max_iter: int, gram_tol: float, stop_above: float, lm_mu: float, upto: int) -> tuple:")
     sub("    for lev in range(L):\n", "    for lev in range(min(L, upto)):\n")
     sub("                    u = _model_step(Bm if eye else Bm @ Z, r[:nv], sreg * sreg,\n"
         "                                    x.copy() if eye else Z.T @ x, rcond, np.sqrt(mn2), gram_tol)\n"
