@@ -117,7 +117,8 @@ def test_mpc_stops_the_solver_at_a_first_level_it_cannot_accept_and_falls_back_a
     """MPC_PS with the paper's errors: where the first level (walking, collision, settling, stop)
     cannot be met to the controller's tolerance, the activeset solver stops after it (status
     "stopped") and the controller falls back, as it did when the lower levels were solved too
-    (``stop_above=inf``: the same fallback on every step, the same plans followed). An episode
+    (``stop_above=inf``: the same fallback on every step, the same plans followed). Its
+    ``info["violations"]`` gives the first level's and NaN for the levels not solved; an episode
     row counts those steps as fallbacks, not as solver failures."""
     import gymnasium as gym
 
@@ -135,6 +136,9 @@ def test_mpc_stops_the_solver_at_a_first_level_it_cannot_accept_and_falls_back_a
         while True:
             _o, _r, terminated, truncated, info = env.step(np.zeros(2, np.float32))
             steps.append((info["fallback"], info["solver_status"], info["com"].copy()))
+            if info["solver_status"] == "stopped":  # the first level's optimum; the rest not solved
+                assert np.isfinite(info["violations"][0]) and info["violations"][0] > 0
+                assert np.isnan(info["violations"][1:]).all()
             if terminated or truncated:
                 break
         env.close()

@@ -357,6 +357,8 @@ class MPCController:
             self._prev_merged = bool(solution.extras.get("merged", True)) or bool(
                 (norms[:-1] <= _MERGED_AGAIN).all())
             violations[index] = solution.violation_norms
+            if status == "stopped":  # the levels below the first were not solved
+                violations[index[1:]] = np.nan
             first = solution.violations[0] if index and index[0] == 0 else np.zeros(0)
             worst = float(np.abs(first).max()) if first.size else 0.0
             accepted = status == "optimal" and worst <= self.tolerance
