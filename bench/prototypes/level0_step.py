@@ -116,7 +116,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as workdir:
         mod = load(workdir)
         for preset, steps in (("fine", args.steps), ("paper", args.paper_steps)):
-            calls = record(args.controller, preset, steps)
+            # (every level solved, as the prototype compares whole hierarchies: the controller's
+            # stop_above, the calls' last argument, off)
+            calls = [c[:-1] + (np.inf,) for c in record(args.controller, preset, steps)]
             if not calls:
                 print(f"{args.controller} {preset}: no kernel call in {steps} steps")
                 continue
