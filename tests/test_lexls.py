@@ -573,3 +573,26 @@ def test_compiled_quadprog_call_checks_shapes() -> None:
         kernel.solve(fn, P, a, np.ones((2, 3)), np.ones(2), 3)
     with pytest.raises(ValueError, match="P must be"):
         kernel.merged_qp(fn, np.eye(2), a, np.ones((2, 3)), np.zeros(2), np.ones(2))
+
+
+def test_activeset_stop_above_gives_the_full_solves_worst_first_level_violation():
+    """On random MPC-like hierarchies (some with a top level that cannot be met): stopped after
+    the first level, the answer's worst first-level violation is the full solve's to rounding
+    (every optimum of a level has the same violations), so a caller's accept/reject decision on
+    it is the same; where the first level is met to ``stop_above`` nothing changes, bit for bit."""
+    rng = np.random.default_rng(5)
+    stopped = 0
+    for _ in range(40):
+        problem = mpc_like(rng)
+        full = solve(problem, backend="activeset", merged_first=False)
+        worst = float(np.abs(full.violations[0]).max(initial=0.0))
+        tol = 0.5 * worst if worst > 1e-6 else 1e-3
+        sol = solve(problem, backend="activeset", merged_first=False, stop_above=tol)
+        if sol.status == "stopped":
+            stopped += 1
+            assert abs(float(np.abs(sol.violations[0]).max()) - worst) <= 1e-12 * (1.0 + worst)
+            assert sol.extras["level_iterations"][1:] == (0,) * (len(problem) - 1)
+        else:
+            assert sol.status == "optimal" and worst <= tol
+            assert np.array_equal(sol.x, full.x)
+    assert stopped >= 5
