@@ -56,7 +56,10 @@ class MPCController:
     ``tolerance``, 1 mm by default: the fixed-timing gait makes (W) + (S) only nearly recursively
     feasible, and sub-millimetre violations of a CoP box or a separation are physically
     negligible), or the solver fails, the controller keeps following the plan it already has
-    (the paper's fallback: that plan stops the robot safely) and records a fallback. The followed
+    (the paper's fallback: that plan stops the robot safely) and records a fallback. With the
+    ``activeset`` solver the lower levels are then not solved at all (option ``stop_above``, the
+    tolerance + 1e-9: status ``"stopped"``, their violations NaN), since every optimum of the
+    first level has the same violations and so the same verdict. The followed
     plan is tracked in closed loop: the planned CoP velocity plus a dead-beat correction of the
     capture point's deviation from the plan (an accepted plan meets (S) only to ``tolerance``, and
     the unstable mode amplifies any deviation by ``exp(w T)`` per interval, ~32 in ``paper``).
