@@ -1122,17 +1122,24 @@ class MPCModel:
         cop = np.zeros((N + 1, 2))
         last = self._last_maps
         reuse = last is not None and last[0] is state and last[1] == layout.n
+        # (np.dot is the same BLAS product as `@` on these arrays, with less dispatch; each sum is
+        # written into its column of com / cop directly: the same additions, no temporary)
         for a in (0, 1):
             maps = last[2][a] if reuse else self.com_maps(state, layout, a)
             for row, name in ((0, "c"), (1, "v")):
                 mat, const = maps[name]
-                com[:, row, a] = mat @ x + const
+                np.add(np.dot(mat, x), const, out=com[:, row, a])
             mat, const = maps["p"]
-            cop[:, a] = mat @ x + const
+            np.add(np.dot(mat, x), const, out=cop[:, a])
         com[:, 2, :] = self.omega**2 * (com[:, 0, :] - cop)
         # instant 0 is the measured state exactly
         com[0] = state.com
-        footsteps = np.stack([x[layout.step(0)], x[layout.step(1)]], axis=1)
+        # the footsteps' x then y coordinates are consecutive in x (Layout.step): as (M, 2) columns
+        s0, s1 = layout.step(0), layout.step(1)
+        if s0.stop == s1.start:
+            footsteps = x[s0.start:s1.stop].reshape(2, -1).T.copy()
+        else:
+            footsteps = np.stack([x[s0], x[s1]], axis=1)
         return Plan(
             t0=state.time,
             period=self.period,

@@ -42,7 +42,8 @@ class Plan:
     @cached_property
     def cop_velocities(self) -> np.ndarray:
         """CoP velocity (N, 2) of each interval [m/s] (read-only)."""
-        out = np.diff(self.cop, axis=0) / self.period
+        cop = self.cop
+        out = (cop[1:] - cop[:-1]) / self.period  # (np.diff's subtraction, without its wrapper)
         out.setflags(write=False)
         return out
 
