@@ -133,6 +133,17 @@ def instrument(source: str) -> str:
     return s
 
 
+def replace_anchors(source: str, pairs: list[tuple[str, str]], who: str) -> str:
+    """``source`` with each ``(old, new)`` of ``pairs`` replaced, in order; a prototype's copy of
+    the kernel is refused (``SystemExit`` naming ``who`` and the anchor) where an ``old`` is not
+    found exactly once (the kernel moved away from it)."""
+    for old, new in pairs:
+        if source.count(old) != 1:
+            raise SystemExit(f"{who}: anchor not found once in the kernel: {old!r}")
+        source = source.replace(old, new)
+    return source
+
+
 def module_from_source(source: str, name: str, workdir: str):
     """``source`` (a variant of the kernel) written to ``workdir/name.py`` and imported."""
     path = os.path.join(workdir, f"{name}.py")

@@ -1135,11 +1135,7 @@ class MPCModel:
         # instant 0 is the measured state exactly
         com[0] = state.com
         # the footsteps' x then y coordinates are consecutive in x (Layout.step): as (M, 2) columns
-        s0, s1 = layout.step(0), layout.step(1)
-        if s0.stop == s1.start:
-            footsteps = x[s0.start:s1.stop].reshape(2, -1).T.copy()
-        else:
-            footsteps = np.stack([x[s0], x[s1]], axis=1)
+        footsteps = x[layout.step(0).start:layout.step(1).stop].reshape(2, -1).T.copy()
         return Plan(
             t0=state.time,
             period=self.period,

@@ -36,40 +36,35 @@ KERNEL = os.path.join(ROOT, "baselines", "lexls", "_activeset_kernel.py")
 
 def variant(source: str) -> str:
     """The kernel's source whose ``solve`` takes ``hot`` (per row: 0, -1 or +1, the rows put into
-    level 0's first model at that side), ``nlev`` (the levels to solve) and ``cap`` (level 0's
+    level 0's first model at that side), ``nlev`` (the levels to solve) and ``cap0`` (level 0's
     iteration cap; 0: the kernel's own)."""
-    s = source.replace("cache=True", "cache=False")
+    from kernel_profile import replace_anchors
 
-    def sub(old: str, new: str) -> None:
-        nonlocal s
-        if s.count(old) != 1:
-            raise SystemExit(f"level0_hot: anchor not found once in the kernel: {old!r}")
-        s = s.replace(old, new)
-
-    sub("          max_iter: int, gram_tol: float, stop_above: float) -> tuple:",
-        "          max_iter: int, gram_tol: float, stop_above: float, hot, nlev, cap0) -> tuple:")
-    sub("    for lev in range(L):\n        s0 = starts[lev]\n",
-        "    for lev in range(L):\n        if lev >= nlev:\n            break\n        s0 = starts[lev]\n")
-    sub("        cap = max_iter * (mk + n) + 50\n        it = 0\n",
-        "        hot_on = False\n"
-        "        if lev == 0 and hot.size == m:\n"
-        "            for i in range(mk):\n"
-        "                if vst[i] == 0 and hot[s0 + i] != 0:\n"
-        "                    vst[i] = hot[s0 + i]\n"
-        "                    hot_on = True\n"
-        "        cap = max_iter * (mk + n) + 50\n"
-        "        if lev == 0 and cap0 > 0:\n"
-        "            cap = cap0\n"
-        "        it = 0\n")
-    sub("                moved = alpha * pn > 1e-15 * (1.0 + xn)\n",
-        "                moved = alpha * pn > 1e-15 * (1.0 + xn)\n"
-        "                if hot_on and not moved:  # the hot step cannot move: the plain classification\n"
-        "                    hot_on = False\n"
-        "                    for i in range(mk):\n"
-        "                        vst[i] = -1 if axl[i] < lol[i] else (1 if axl[i] > upl[i] else 0)\n"
-        "                    continue\n"
-        "                hot_on = False\n")
-    return s
+    return replace_anchors(source.replace("cache=True", "cache=False"), [
+        ("          max_iter: int, gram_tol: float, stop_above: float) -> tuple:",
+            "          max_iter: int, gram_tol: float, stop_above: float, hot, nlev, cap0) -> tuple:"),
+        ("    for lev in range(L):\n        s0 = starts[lev]\n",
+            "    for lev in range(L):\n        if lev >= nlev:\n            break\n        s0 = starts[lev]\n"),
+        ("        cap = max_iter * (mk + n) + 50\n        it = 0\n",
+            "        hot_on = False\n"
+            "        if lev == 0 and hot.size == m:\n"
+            "            for i in range(mk):\n"
+            "                if vst[i] == 0 and hot[s0 + i] != 0:\n"
+            "                    vst[i] = hot[s0 + i]\n"
+            "                    hot_on = True\n"
+            "        cap = max_iter * (mk + n) + 50\n"
+            "        if lev == 0 and cap0 > 0:\n"
+            "            cap = cap0\n"
+            "        it = 0\n"),
+        ("                moved = alpha * pn > 1e-15 * (1.0 + xn)\n",
+            "                moved = alpha * pn > 1e-15 * (1.0 + xn)\n"
+            "                if hot_on and not moved:  # the hot step cannot move: the plain classification\n"
+            "                    hot_on = False\n"
+            "                    for i in range(mk):\n"
+            "                        vst[i] = -1 if axl[i] < lol[i] else (1 if axl[i] > upl[i] else 0)\n"
+            "                    continue\n"
+            "                hot_on = False\n"),
+    ], "level0_hot")
 
 
 def cost0(call: tuple, x: np.ndarray) -> float:

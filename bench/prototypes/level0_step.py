@@ -37,46 +37,41 @@ KERNEL = os.path.join(ROOT, "baselines", "lexls", "_activeset_kernel.py")
 def variant(source: str) -> str:
     """The kernel's source with the regularised step (its ``solve`` takes ``lm_mu`` and the
     number of levels to solve)."""
-    s = source.replace("cache=True", "cache=False")
+    from kernel_profile import replace_anchors
 
-    def sub(old: str, new: str) -> None:
-        nonlocal s
-        if s.count(old) != 1:
-            raise SystemExit(f"level0_step: anchor not found once in the kernel: {old!r}")
-        s = s.replace(old, new)
-
-    sub("                gram_tol: float) -> Array:", "                gram_tol: float, lm_mu: float) -> Array:")
-    sub("    if sreg2 > 0.0:  # the minimum-norm term as rows\n",
-        "    if sreg2 == 0.0 and lm_mu > 0.0:\n"
-        "        G = B.T @ B\n"
-        "        dmax = 0.0\n"
-        "        for i in range(q):\n"
-        "            dmax = max(dmax, G[i, i])\n"
-        "        for i in range(q):\n"
-        "            G[i, i] += lm_mu * dmax\n"
-        "        if dmax > 0.0 and _chol(G, 0.0, 0.0):\n"
-        "            return _chol_solve(G, -(B.T @ r))\n"
-        "    if sreg2 > 0.0:  # the minimum-norm term as rows\n")
-    sub("          max_iter: int, gram_tol: float, stop_above: float) -> tuple:",
-        "          max_iter: int, gram_tol: float, stop_above: float, lm_mu: float, upto: int) -> tuple:")
-    sub("    for lev in range(L):\n", "    for lev in range(min(L, upto)):\n")
-    sub("                    u = _model_step(Bm if eye else Bm @ Z, r[:nv], sreg * sreg,\n"
-        "                                    x.copy() if eye else Z.T @ x, rcond, np.sqrt(mn2), gram_tol)\n"
-        "                    p = u if eye else Z @ u\n"
-        "                    res = r + M @ p\n"
-        "                    pred = rr - np.dot(res, res)\n",
-        "                    Bz = Bm if eye else Bm @ Z\n"
-        "                    zxv = x.copy() if eye else Z.T @ x\n"
-        "                    u = _model_step(Bz, r[:nv], sreg * sreg, zxv, rcond, np.sqrt(mn2), gram_tol, lm_mu)\n"
-        "                    p = u if eye else Z @ u\n"
-        "                    res = r + M @ p\n"
-        "                    pred = rr - np.dot(res, res)\n"
-        "                    if lm_mu > 0.0 and not (pred > decrease_tol * rr and pred > floor):\n"
-        "                        u = _model_step(Bz, r[:nv], sreg * sreg, zxv, rcond, np.sqrt(mn2), gram_tol, 0.0)\n"
-        "                        p = u if eye else Z @ u\n"
-        "                        res = r + M @ p\n"
-        "                        pred = rr - np.dot(res, res)\n")
-    return s
+    return replace_anchors(source.replace("cache=True", "cache=False"), [
+        ("                gram_tol: float) -> Array:", "                gram_tol: float, lm_mu: float) -> Array:"),
+        ("    if sreg2 > 0.0:  # the minimum-norm term as rows\n",
+            "    if sreg2 == 0.0 and lm_mu > 0.0:\n"
+            "        G = B.T @ B\n"
+            "        dmax = 0.0\n"
+            "        for i in range(q):\n"
+            "            dmax = max(dmax, G[i, i])\n"
+            "        for i in range(q):\n"
+            "            G[i, i] += lm_mu * dmax\n"
+            "        if dmax > 0.0 and _chol(G, 0.0, 0.0):\n"
+            "            return _chol_solve(G, -(B.T @ r))\n"
+            "    if sreg2 > 0.0:  # the minimum-norm term as rows\n"),
+        ("          max_iter: int, gram_tol: float, stop_above: float) -> tuple:",
+            "          max_iter: int, gram_tol: float, stop_above: float, lm_mu: float, upto: int) -> tuple:"),
+        ("    for lev in range(L):\n", "    for lev in range(min(L, upto)):\n"),
+        ("                    u = _model_step(Bm if eye else Bm @ Z, r[:nv], sreg * sreg,\n"
+            "                                    x.copy() if eye else Z.T @ x, rcond, np.sqrt(mn2), gram_tol)\n"
+            "                    p = u if eye else Z @ u\n"
+            "                    res = r + M @ p\n"
+            "                    pred = rr - np.dot(res, res)\n",
+            "                    Bz = Bm if eye else Bm @ Z\n"
+            "                    zxv = x.copy() if eye else Z.T @ x\n"
+            "                    u = _model_step(Bz, r[:nv], sreg * sreg, zxv, rcond, np.sqrt(mn2), gram_tol, lm_mu)\n"
+            "                    p = u if eye else Z @ u\n"
+            "                    res = r + M @ p\n"
+            "                    pred = rr - np.dot(res, res)\n"
+            "                    if lm_mu > 0.0 and not (pred > decrease_tol * rr and pred > floor):\n"
+            "                        u = _model_step(Bz, r[:nv], sreg * sreg, zxv, rcond, np.sqrt(mn2), gram_tol, 0.0)\n"
+            "                        p = u if eye else Z @ u\n"
+            "                        res = r + M @ p\n"
+            "                        pred = rr - np.dot(res, res)\n"),
+    ], "level0_step")
 
 
 def load(workdir: str) -> object:
