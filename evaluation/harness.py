@@ -38,6 +38,7 @@ from typing import Any
 
 import pandas as pd
 
+from evaluation import environment as _environment
 from evaluation.episode import (
     ENV_ID,
     _controller_of,
@@ -450,6 +451,27 @@ def _check_settings(out: Path, existing: pd.DataFrame, wanted: Mapping[tuple[str
             )
 
 
+def _warn_other_environment(out: Path, now: Mapping[str, Any]) -> None:
+    """Say on stderr when the episodes already in ``out`` were made on another machine or
+    library stack than this run's (recorded per session since 2026-12-24): the table then mixes
+    stacks, whose episodes can differ in their last bits and, on the `paper` preset, in outcome
+    (docs/evaluation.md). A warning, not a refusal: the mix is legitimate, only worth knowing."""
+    seen: list[str] = []
+    for session in _read_run_json(out).get("sessions", []):
+        if not (isinstance(session, dict) and isinstance(session.get("environment"), dict)):
+            continue
+        if not session.get("completed_this_session"):
+            continue
+        for change in _environment.differences(session["environment"], now):
+            if change not in seen:
+                seen.append(change)
+    if seen:
+        print(f"ttd-gym: warning: {out} holds episodes made on another machine or library stack "
+              f"({'; '.join(seen)}); episodes can differ in their last bits across stacks, and on "
+              "the paper preset in outcome (docs/evaluation.md, 'Reproducing results on another "
+              "machine'); run.json records each session's stack", file=sys.stderr)
+
+
 def evaluate(
     policies: Any,
     scenarios: Sequence[Scenario],
@@ -603,11 +625,14 @@ def _evaluate_locked(
     store = ResultStore(out / "episodes.csv") if out is not None else None
     rows: list[dict] = []
     done_keys: set[tuple[str, str, str, str]] = set()
+    stack = _environment.describe()
     if store is not None:
         if store.path.exists():
             _check_settings(out, load_results(store.path), settings)  # type: ignore[arg-type]
         existing = store.open()
         done_keys = {key_of(r) for r in existing.to_dict("records")}
+        if done_keys:
+            _warn_other_environment(out, stack)  # type: ignore[arg-type]
     # crowd index first (stable: grid order within an index), so that a run stopped part way
     # leaves every condition with (nearly) the same number of crowds: a balanced sample
     todo = sorted((t for t in tasks if t.key not in done_keys),
@@ -630,6 +655,7 @@ def _evaluate_locked(
         "settings": {d: description for d, description in settings.values()},
         "python": platform.python_version(),
         "ttd_gym": ttd_gym.__version__,
+        "environment": stack,
         **dict(metadata),
     }
 
