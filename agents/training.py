@@ -131,6 +131,12 @@ def _versions() -> dict[str, str]:
     return versions
 
 
+def _environment() -> dict[str, Any]:
+    from evaluation.environment import describe
+
+    return describe()
+
+
 def _cpu_count() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
@@ -404,6 +410,9 @@ def _run(
         "validation": {"spawn_key": [VALIDATION_SPAWN_KEY, "index"], "base_seed": 0, "episodes": cfg["eval_episodes"], "every": cfg["eval_every"]},
         "training": {"status": "running", "deterministic": cfg["deterministic"], "checkpoint_every": cfg["checkpoint_every"], "resumed_from": done_before or None},
         "versions": _versions(),
+        # the machine and library stack (evaluation.environment): training is deterministic on
+        # one stack, and a model trained on another may differ in its weights' last bits
+        "environment": _environment(),
     }
     (out / "model.json").write_text(json.dumps(meta, indent=2))  # checkpoints are loadable meanwhile
 

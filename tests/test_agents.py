@@ -90,6 +90,9 @@ def test_ppo_run_writes_model_metadata_curves_and_checkpoints(ppo_run: agents.Tr
     assert meta["observation"]["fields"][:2] == ["com_velocity_x", "com_velocity_y"]
     assert meta["action_space"] == {"shape": [2], "low": [-1.0, -1.0], "high": [1.0, 1.0]}
     assert meta["versions"]["torch"] == torch.__version__ and meta["versions"]["ttd_gym"] == ttd_gym.__version__
+    from evaluation.environment import describe
+
+    assert meta["environment"] == describe()  # the machine and library stack it was trained on
     assert meta["training"]["status"] == "complete"
     curve = pd.read_csv(out / "evaluations.csv")
     assert list(curve["timesteps"]) == [128, 256]
