@@ -85,8 +85,17 @@ def test_infeasible_first_level(backend: str) -> None:
 def test_violations_are_recomputed_from_x() -> None:
     p = mpc_like(np.random.default_rng(3), n=12, m_total=80, n_levels=5)
     s = solve(p)
+    # bit for bit what make_solution documents: one product over the problem's stack at x
+    A, lower, upper, _w, bp = p.stacked()
+    ax = A @ s.x
+    stacked = ax - np.clip(ax, lower, upper)
+    np.testing.assert_array_equal(np.concatenate(s.violations), stacked)
     for lev, v, nv in zip(p.levels, s.violations, s.violation_norms):
-        np.testing.assert_array_equal(v, lev.violation(s.x))
+        # and each level's own product at x to its rounding: NumPy does not promise the same
+        # bits for a product over a block of rows as over the whole stack (on CPUs where it
+        # dispatches its own AVX2 / AVX-512 loops they differ by an ulp; docs/evaluation.md)
+        bound = 4 * np.finfo(float).eps * (np.abs(lev.A) @ np.abs(s.x))
+        assert np.all(np.abs(v - lev.violation(s.x)) <= bound)
         assert nv == pytest.approx(lev.cost(s.x), rel=1e-12, abs=1e-300)
 
 
