@@ -79,12 +79,34 @@ def _cpu_features() -> list[str]:
     return []
 
 
+def _numpy_simd() -> list[str] | str:
+    """The SIMD targets NumPy dispatches its loops to in this process (those it was built for
+    that this CPU has and that ``NPY_DISABLE_CPU_FEATURES`` leaves on). NumPy's own ``exp``,
+    ``cosh``, ``sinh``, ``hypot`` and products differ from the C library's in the last bits on
+    AVX2 / AVX-512 targets, which is what made the `paper` preset's episodes differ between two
+    hosts (docs/evaluation.md)."""
+    try:  # (NumPy's own runtime report, np.show_runtime, reads the same three names)
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:
+        try:
+            from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+        except ImportError:
+            return "unknown (this NumPy does not report its dispatch)"
+    return [target for target in __cpu_dispatch__ if __cpu_features__.get(target)]
+
+
+#: environment variables that change which kernels NumPy, OpenBLAS and numba use
+_VARIABLES = ("NPY_DISABLE_CPU_FEATURES", "NPY_ENABLE_CPU_FEATURES", "OPENBLAS_CORETYPE",
+              "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")
+
+
 def describe() -> dict[str, Any]:
     """This process's machine and library stack: CPU, platform, Python, package versions, BLAS.
 
     JSON-ready. Two runs whose descriptions are equal ran on the same stack (as far as it can be
-    told from inside the process); the ``"cpu"`` and ``"blas"`` entries are what makes the same
-    library versions round differently on two machines."""
+    told from inside the process); the ``"cpu"``, ``"numpy_simd"`` and ``"blas"`` entries are
+    what makes the same library versions round differently on two machines, and ``"variables"``
+    the environment variables that override them."""
     packages = {}
     for name in PACKAGES:
         try:
@@ -99,6 +121,8 @@ def describe() -> dict[str, Any]:
         "python": platform.python_version(),
         "packages": packages,
         "blas": _blas(),
+        "numpy_simd": _numpy_simd(),
+        "variables": {name: os.environ[name] for name in _VARIABLES if name in os.environ},
     }
 
 
@@ -108,7 +132,7 @@ def differences(before: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
     Only the entries both record are compared (a description from an older version of this
     module may lack some)."""
     out = []
-    for key in ("cpu", "cpu_features", "machine", "python", "blas"):
+    for key in ("cpu", "cpu_features", "machine", "python", "blas", "numpy_simd", "variables"):
         if key in before and key in now and before[key] != now[key]:
             out.append(f"{key} {_short(before[key])} -> {_short(now[key])}")
     old, new = before.get("packages"), now.get("packages")
@@ -120,6 +144,8 @@ def differences(before: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
 
 
 def _short(value: Any) -> str:
+    if isinstance(value, Mapping):
+        return ", ".join(f"{k}={v}" for k, v in value.items()) or "none"
     if isinstance(value, list):
         return "; ".join(f"{d.get('internal_api')} {d.get('version')} {d.get('architecture')}"
                          if isinstance(d, Mapping) else str(d) for d in value) or "none"

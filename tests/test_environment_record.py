@@ -24,8 +24,23 @@ def test_describe_names_the_cpu_the_libraries_and_the_blas_kernels():
     # threadpoolctl is a dependency: numpy's OpenBLAS is listed with the kernels it picked
     assert isinstance(d["blas"], list) and d["blas"]
     assert all({"internal_api", "version", "architecture", "library"} <= set(b) for b in d["blas"])
+    # NumPy's SIMD dispatch targets on this CPU (a list, possibly empty) and the overriding variables
+    assert isinstance(d["numpy_simd"], list) and all(isinstance(t, str) for t in d["numpy_simd"])
+    assert isinstance(d["variables"], dict)
     assert json.loads(json.dumps(d)) == d  # JSON-ready
     assert environment.describe() == d  # the same in one process
+
+
+def test_disabling_numpy_simd_is_recorded():
+    import subprocess
+    import sys
+
+    code = "import json; from evaluation.environment import describe; print(json.dumps(describe()))"
+    env = {**__import__("os").environ, "NPY_DISABLE_CPU_FEATURES": ",".join(environment.describe()["numpy_simd"])}
+    out = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                    env=env).stdout)
+    assert out["numpy_simd"] == []
+    assert out["variables"]["NPY_DISABLE_CPU_FEATURES"] == env["NPY_DISABLE_CPU_FEATURES"]
 
 
 def test_differences_name_each_change_and_ignore_what_one_side_lacks():
