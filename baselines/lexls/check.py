@@ -11,20 +11,30 @@ from .cascade_ import level_qp, solve_quadprog
 from .errors import LexError, ProblemError, SolverError
 from .problem import LexProblem
 
-__all__ = ["level_optimum", "certify", "LevelCertificate", "null_space", "near_null", "NearNull", "active_rows"]
+__all__ = ["level_optimum", "level_minimiser", "certify", "LevelCertificate", "null_space", "near_null", "NearNull", "active_rows"]
 
 
 def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: float = 1e-14,
                   pin_equalities: bool = True, max_solves: int = 50) -> float:
-    """Level ``k``'s exact optimal cost with the levels above it held at their values at ``x``.
+    """Level ``k``'s exact optimal cost with the levels above it held at their values at ``x``:
+    its cost at :func:`level_minimiser`'s point (the hold, the band and the errors are that
+    function's)."""
+    lev_x = level_minimiser(problem, x, k, band=band, pin_equalities=pin_equalities,
+                            max_solves=max_solves)
+    return problem.levels[k].cost(lev_x)
+
+
+def level_minimiser(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: float = 1e-14,
+                    pin_equalities: bool = True, max_solves: int = 50) -> NDArray[np.float64]:
+    """A point minimising level ``k`` with the levels above it held at their values at ``x``.
 
     "Held": no upper row may be more violated than at ``x``. An upper row ``lower < upper`` is
     kept inside ``[min(lower, A x), max(upper, A x)]``, widened by ``band (1 + |A x|)`` (a few
     ulps by default: rounding room, not freedom); an equality row (``lower == upper``) is pinned
     at its value ``A x`` and eliminated (``pin_equalities``; else it gets the same band). Level
     ``k`` is then solved by quadprog with proximal-point iterations started at ``x`` (up to
-    ``max_solves`` QPs). A solution whose level ``k`` costs more than this is not
-    lexicographically optimal *given its own upper levels*.
+    ``max_solves`` QPs). A solution whose level ``k`` costs more than this point's is not
+    lexicographically optimal *given its own upper levels* (:func:`level_optimum`).
 
     Why the band is tiny: on the MPC's hierarchies a lower level's optimum can move by 1e-5
     relative when the upper rows are given 1e-12 of room (docs/solver.md measures it), i.e. a
@@ -66,7 +76,7 @@ def level_optimum(problem: LexProblem, x: NDArray[np.float64], k: int, *, band: 
             if b * 10.0 > 1e-12 * (1.0 + 1e-9):
                 raise
             b *= 10.0
-    return lev.cost(x + Z @ y)
+    return x + Z @ y
 
 
 def null_space(M: NDArray[np.float64], rank_tol: float = 1e-12) -> NDArray[np.float64]:

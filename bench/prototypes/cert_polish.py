@@ -1,9 +1,9 @@
 """Prototype: polish an answer level by level with the certificate's own held QP.
 
 For each corpus problem: the MPC's backend answer, then for each level k from the top whose
-certificate fails, x is replaced by the minimiser of level k over the certificate's held set
-(the upper levels held at x to ``band`` (1 + |a x|), equalities pinned), and the walk goes on
-down; finally ``certify`` on the polished x. Prints certified counts before and after.
+certificate fails, x is replaced by ``check.level_minimiser``'s point (level k minimised over
+the certificate's held set: the upper levels held at x to ``band`` (1 + |a x|), equalities
+pinned), and the walk goes on down; finally ``certify`` on the polished x. Prints certified counts before and after.
 
     python bench/prototypes/cert_polish.py [--preset paper] [--rounds 1]
 """
@@ -20,38 +20,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from lexcorpus import load  # noqa: E402
 
 from baselines.lexls import LexError, solve  # noqa: E402
-from baselines.lexls.check import _prox_level, certify, null_space  # noqa: E402
-from baselines.lexls.errors import SolverError  # noqa: E402
-
-
-def level_point(problem, x, k, band=1e-14, max_solves=50):
-    levs = problem.levels[:k]
-    n = problem.n
-    Ah = np.vstack([lev.A for lev in levs]) if levs else np.zeros((0, n))
-    ax = Ah @ x
-    lo = np.concatenate([lev.lower for lev in levs]) if levs else np.zeros(0)
-    up = np.concatenate([lev.upper for lev in levs]) if levs else np.zeros(0)
-    pinned = lo == up
-    Z = null_space(Ah[pinned])
-    lev = problem.levels[k]
-    w = lev.weights
-    rho = 1e-8 * (float(np.max(w * np.linalg.norm(lev.A, axis=1), initial=0.0)) or 1.0) ** 2
-    H = Ah[~pinned] @ Z
-    hx = ax[~pinned]
-    b = band
-    while True:
-        d = b * (1.0 + np.abs(hx))
-        hl = np.minimum(lo[~pinned], hx) - d - hx
-        hu = np.maximum(up[~pinned], hx) + d - hx
-        try:
-            y = _prox_level(Z.shape[1], lev.A @ Z, lev.lower - lev.A @ x, lev.upper - lev.A @ x, w,
-                            rho, H, hl, hu, max_solves)
-            break
-        except SolverError:
-            if b * 10.0 > 1e-12 * (1.0 + 1e-9):
-                raise
-            b *= 10.0
-    return x + Z @ y
+from baselines.lexls.check import certify, level_minimiser  # noqa: E402
 
 
 def main():
@@ -76,7 +45,7 @@ def main():
                 if cost <= 1e-8:
                     continue
                 try:
-                    xk = level_point(problem, x, k, band=args.band)
+                    xk = level_minimiser(problem, x, k, band=args.band)
                 except LexError:
                     continue
                 if args.all_levels or lev.cost(xk) < cost * (1 - 1e-7):
